@@ -1,0 +1,329 @@
+//! Case files: TOML, every key in SI units, validated with errors that name the key, the value
+//! and the line. `Case` is what the file says; `Params` is everything derived from it.
+
+use crate::kernel::KernelKind;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// A case-file error: which key, what value, which line, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseError {
+    /// Dotted key (`resolution.nx`), or empty for a syntax error.
+    pub key: String,
+    /// The offending value as written, if any.
+    pub value: String,
+    /// 1-based line in the case file; `None` when the key came from `--set` or is missing.
+    pub line: Option<usize>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for CaseError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(l) => write!(f, "line {l}: ")?,
+            None => {}
+        }
+        if !self.key.is_empty() {
+            write!(f, "key `{}`", self.key)?;
+            if !self.value.is_empty() {
+                write!(f, " = {}", self.value)?;
+            }
+            write!(f, ": ")?;
+        }
+        write!(f, "{}", self.message)
+    }
+}
+
+impl std::error::Error for CaseError {}
+
+/// The whole case file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Case {
+    /// Free text shown in output.
+    #[serde(default)]
+    pub title: String,
+    /// The rectangular box the fluid fills.
+    pub geometry: Geometry,
+    /// Particle spacing and kernel.
+    pub resolution: Resolution,
+    /// Material properties, physical or by dimensionless groups.
+    pub fluid: Fluid,
+    /// Wall particles on each side that has an entry; a side without one is open.
+    #[serde(default)]
+    pub walls: Walls,
+    /// Heat transport (conduction, temperature field). Absent: isothermal, no energy field.
+    pub thermal: Option<Thermal>,
+    /// Fluid motion (pressure, viscosity, body forces). Absent: particles stay put.
+    pub flow: Option<Flow>,
+    /// Run length, output and steady-state detection.
+    #[serde(default)]
+    pub run: Run,
+}
+
+/// `[geometry]`: the fluid box [0, width] x [0, height].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    /// Box width along x (m).
+    pub width: f64,
+    /// Box height along y (m).
+    pub height: f64,
+}
+
+/// `[resolution]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Resolution {
+    /// Fluid particles across the width (the spacing is dx = width/nx).
+    pub nx: usize,
+    /// Fluid particles across the height; default height/dx, which must be a whole number.
+    pub ny: Option<usize>,
+    /// Smoothing length over spacing, h/dx (default 1.3).
+    #[serde(default = "default_h_factor")]
+    pub h_factor: f64,
+    /// Smoothing kernel: "wendland_c2" (default) or "cubic_spline".
+    #[serde(default = "default_kernel")]
+    pub kernel: KernelKind,
+    /// Wall particle layers; default enough to fill the kernel support.
+    pub wall_layers: Option<usize>,
+}
+
+fn default_h_factor() -> f64 {
+    1.3
+}
+fn default_kernel() -> KernelKind {
+    KernelKind::WendlandC2
+}
+
+/// `[fluid]`: either all of viscosity, conductivity and expansion, or rayleigh and prandtl plus
+/// exactly one of viscosity or expansion (with gravity, the wall temperature difference and the
+/// length scale as reference scales).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fluid {
+    /// Reference density rho0 (kg/m^3).
+    pub density: f64,
+    /// Specific heat capacity c_p (J/(kg K)); needed with `[thermal]`.
+    pub heat_capacity: Option<f64>,
+    /// Dynamic viscosity mu (Pa s).
+    pub viscosity: Option<f64>,
+    /// Thermal conductivity k (W/(m K)).
+    pub conductivity: Option<f64>,
+    /// Thermal expansion coefficient beta (1/K), used by Boussinesq buoyancy.
+    pub expansion: Option<f64>,
+    /// Rayleigh number g beta dT L^3/(nu a).
+    pub rayleigh: Option<f64>,
+    /// Prandtl number nu/a.
+    pub prandtl: Option<f64>,
+    /// Length scale L of Ra and Nu (m); default the box width.
+    pub length_scale: Option<f64>,
+}
+
+/// `[walls]`: one entry per side.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Walls {
+    /// x = 0 (includes the corners below and above it).
+    pub left: Option<Wall>,
+    /// x = width (includes its corners).
+    pub right: Option<Wall>,
+    /// y = 0.
+    pub bottom: Option<Wall>,
+    /// y = height.
+    pub top: Option<Wall>,
+}
+
+/// Thermal condition of a wall.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WallThermal {
+    /// Zero heat flux: no conduction between fluid and this wall.
+    Adiabatic,
+    /// Fixed temperature `temperature`.
+    Isothermal,
+}
+
+/// One wall: no-slip, fixed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wall {
+    /// "adiabatic" (default) or "isothermal".
+    #[serde(default = "default_wall_thermal")]
+    pub thermal: WallThermal,
+    /// Wall temperature (K), for isothermal walls.
+    pub temperature: Option<f64>,
+}
+
+fn default_wall_thermal() -> WallThermal {
+    WallThermal::Adiabatic
+}
+
+/// `[thermal]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Thermal {
+    /// Initial fluid temperature (K).
+    pub initial_temperature: f64,
+    /// Reference temperature T0 of buoyancy and the modified EOS (K); default the initial one.
+    pub reference_temperature: Option<f64>,
+}
+
+/// How heat drives flow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Buoyancy {
+    /// Body force -beta (T - T0) g, gravity itself absorbed in the pressure (eq. 16).
+    Boussinesq,
+    /// Gravity applied, buoyancy from p = c0^2 (rho - rho0)(1 + beta_eos (T - T0)) (eq. 20).
+    ModifiedEos,
+    /// No thermal coupling; gravity applied if non-zero.
+    None,
+}
+
+/// `[flow]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Flow {
+    /// Gravitational acceleration magnitude along -y (m/s^2).
+    #[serde(default)]
+    pub gravity: f64,
+    /// "boussinesq", "modified_eos" or "none".
+    pub buoyancy: Buoyancy,
+    /// Tuning parameter beta_eos of the modified EOS (1/K).
+    pub eos_beta: Option<f64>,
+    /// Artificial sound speed c0 (m/s); default 10 x (0.3 U) with U = sqrt(g beta dT L), and
+    /// at least 10 sqrt(g H) when gravity is applied.
+    pub sound_speed: Option<f64>,
+    /// Background pressure p_b as a fraction of rho0 c0^2 (default 0).
+    #[serde(default)]
+    pub background_pressure: f64,
+}
+
+/// `[run]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Run {
+    /// Simulated end time (s); default one diffusion time L^2/a (or 100 L/U without heat).
+    pub end_time: Option<f64>,
+    /// Step limit.
+    pub max_steps: Option<u64>,
+    /// Simulated time between snapshots (s); default end_time/20.
+    pub output_interval: Option<f64>,
+    /// Stop once steady (default true).
+    #[serde(default = "yes")]
+    pub stop_at_steady: bool,
+    /// Averaging window of the steady test (s); default 0.02 L^2/a.
+    pub steady_window: Option<f64>,
+    /// Largest relative change of window-averaged Nu and kinetic energy between two windows
+    /// for steady state (default 2e-3).
+    #[serde(default = "default_steady_tolerance")]
+    pub steady_tolerance: f64,
+    /// Largest relative difference of hot- and cold-wall Nu for steady state (default 0.01).
+    #[serde(default = "default_balance_tolerance")]
+    pub balance_tolerance: f64,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_steady_tolerance() -> f64 {
+    2e-3
+}
+fn default_balance_tolerance() -> f64 {
+    0.01
+}
+
+impl Default for Run {
+    fn default() -> Self {
+        Self {
+            end_time: None,
+            max_steps: None,
+            output_interval: None,
+            stop_at_steady: true,
+            steady_window: None,
+            steady_tolerance: default_steady_tolerance(),
+            balance_tolerance: default_balance_tolerance(),
+        }
+    }
+}
+
+/// The 1-based line where dotted `key` is set in `text`, if it is written there.
+pub fn line_of(text: &str, key: &str) -> Option<usize> {
+    let (table, leaf) = match key.rsplit_once('.') {
+        Some((t, l)) => (t, l),
+        None => ("", key),
+    };
+    let mut current = String::new();
+    let mut header_line = None;
+    for (n, raw) in text.lines().enumerate() {
+        let line = raw.split('#').next().unwrap_or("").trim();
+        if line.starts_with('[') && line.ends_with(']') {
+            current = line.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+            if current == key {
+                header_line = Some(n + 1);
+            }
+            continue;
+        }
+        if let Some((k, _)) = line.split_once('=') {
+            let k = k.trim();
+            let full = if current.is_empty() { k.to_string() } else { format!("{current}.{k}") };
+            if full == key || (current == table && k == leaf) {
+                return Some(n + 1);
+            }
+        }
+    }
+    header_line
+}
+
+/// Parse `text`, apply `--set key=value` overrides, and deserialise.
+pub fn parse(text: &str, overrides: &[String]) -> Result<Case, CaseError> {
+    let syntax = |e: toml::de::Error| {
+        let line = e.span().map(|s| text[..s.start].lines().count().max(1));
+        CaseError { key: String::new(), value: String::new(), line, message: e.message().to_string() }
+    };
+    // First the file alone, so that errors carry its line numbers.
+    let mut table: toml::Table = toml::from_str(text).map_err(syntax)?;
+    toml::from_str::<Case>(text).map_err(|e| {
+        let line = e.span().map(|s| text[..s.start].lines().count().max(1));
+        CaseError { key: String::new(), value: String::new(), line, message: e.message().to_string() }
+    })?;
+    for o in overrides {
+        let (key, value) = o.split_once('=').ok_or_else(|| CaseError {
+            key: o.clone(),
+            value: String::new(),
+            line: None,
+            message: "--set takes key=value".into(),
+        })?;
+        let (key, value) = (key.trim(), value.trim());
+        let parsed: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+            .ok()
+            .and_then(|t| t.get("v").cloned())
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        let mut node = &mut table;
+        let parts: Vec<&str> = key.split('.').collect();
+        for part in &parts[..parts.len() - 1] {
+            node = node
+                .entry(part.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .ok_or_else(|| CaseError {
+                    key: key.into(),
+                    value: value.into(),
+                    line: None,
+                    message: format!("--set: `{part}` is not a table"),
+                })?;
+        }
+        node.insert(parts[parts.len() - 1].to_string(), parsed);
+    }
+    if overrides.is_empty() {
+        return toml::from_str(text).map_err(syntax);
+    }
+    Case::deserialize(toml::Value::Table(table)).map_err(|e| CaseError {
+        key: String::new(),
+        value: String::new(),
+        line: None,
+        message: format!("after --set overrides: {}", e.message()),
+    })
+}

@@ -1,0 +1,51 @@
+//! `thermosph check`: the derived parameters of a case, in both physical and dimensionless form.
+
+use crate::case::Case;
+use crate::params::Params;
+use crate::physics::timestep;
+use crate::pipeline::Pipeline;
+use crate::setup::initial_particles;
+use std::fmt::Write;
+
+/// A human-readable description of what the case will run.
+pub fn describe(case: &Case, prm: &Params) -> String {
+    let p = initial_particles(prm);
+    let fluid = p.kind.iter().filter(|&&k| k == crate::particles::FLUID).count();
+    let mut s = String::new();
+    let _ = (|| -> std::fmt::Result {
+        if !case.title.is_empty() {
+            writeln!(s, "case: {}", case.title)?;
+        }
+        writeln!(s, "particles: {} ({} fluid {} x {}, {} wall in {} layers)", p.len(), fluid, prm.nx, prm.ny, p.len() - fluid, prm.wall_layers)?;
+        writeln!(s, "spacing dx = {:.6e} m, h = {:.6e} m, support = {:.6e} m, kernel {:?}", prm.dx, prm.h, prm.support, prm.kernel)?;
+        writeln!(s, "particle mass = {:.6e} kg per unit depth, lattice number density = {:.6e} 1/m^2", prm.mass, prm.n0)?;
+        writeln!(s, "fluid: rho0 = {} kg/m^3, mu = {:.6e} Pa s, k = {:.6e} W/(m K), c_p = {} J/(kg K), beta = {:.6e} 1/K", prm.rho0, prm.mu, prm.k, prm.cp, prm.beta)?;
+        writeln!(s, "       nu = {:.6e} m^2/s, a = {:.6e} m^2/s", prm.nu, prm.alpha)?;
+        writeln!(s, "groups: Ra = {:.6e}, Pr = {:.6}, L = {} m, dT = {} K, g = {} m/s^2", prm.rayleigh, prm.prandtl, prm.length, prm.delta_t, prm.gravity)?;
+        if prm.velocity_scale > 0.0 {
+            writeln!(s, "velocity scale sqrt(g beta dT L) = {:.6e} m/s; benchmark unit a/L = {:.6e} m/s", prm.velocity_scale, prm.alpha / prm.length)?;
+        }
+        if prm.flow {
+            writeln!(s, "sound speed c0 = {:.6e} m/s (Mach {:.3} at the velocity scale)", prm.c0, prm.velocity_scale / prm.c0)?;
+        }
+        let c0 = if prm.flow { prm.c0 } else { 0.0 };
+        let nu = if prm.flow { prm.nu } else { 0.0 };
+        let a = if prm.thermal { prm.alpha } else { 0.0 };
+        let [ac, vi, th, _] = timestep::limits(prm.h, c0, nu, a, 0.0, 0.0);
+        writeln!(s, "dt limits at rest: acoustic {ac:.4e} s, viscous {vi:.4e} s, thermal {th:.4e} s (force limit set by the run)")?;
+        let dt = ac.min(vi).min(th);
+        writeln!(s, "run: end time {:.4e} s (about {:.0} steps at {:.4e} s), snapshots every {:.4e} s, steady window {:.4e} s{}",
+            prm.end_time, prm.end_time / dt, dt, prm.output_interval, prm.steady_window,
+            if prm.stop_at_steady { ", stops when steady" } else { "" })?;
+        writeln!(s, "walls: {}", if prm.walls.is_empty() { "none".to_string() } else {
+            prm.walls.iter().map(|w| match w.temperature {
+                Some(t) => format!("{} isothermal {t} K", w.side),
+                None => format!("{} adiabatic", w.side),
+            }).collect::<Vec<_>>().join(", ")
+        })?;
+        writeln!(s, "active effects: {}", prm.effects().join(", "))?;
+        writeln!(s, "pipeline stages: {}", Pipeline::new(prm).names().join(" -> "))?;
+        Ok(())
+    })();
+    s
+}

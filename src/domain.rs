@@ -1,0 +1,309 @@
+//! Domain decomposition: strips along x, one per rank, with halo copies of the neighbours within
+//! the kernel support and migration of particles that cross a strip boundary. With the parallel
+//! writer this is the only code that touches MPI. `SerialDomain` is the same contract on one
+//! process without MPI (tests, tools).
+
+use crate::exact_sum::ExactSum;
+use crate::particles::{Field, Particles};
+use mpi::point_to_point::{Destination, Source};
+use mpi::topology::{Communicator, SimpleCommunicator};
+use mpi::collective::{CommunicatorCollectives, SystemOperation};
+
+/// What the solver needs from a decomposition.
+pub trait Domain {
+    /// This rank (0-based).
+    fn rank(&self) -> usize;
+    /// Number of ranks.
+    fn size(&self) -> usize;
+    /// Move owned particles that left this strip to their new owner, then rebuild the halo with
+    /// every field present.
+    fn exchange(&mut self, p: &mut Particles) -> anyhow::Result<()>;
+    /// Refresh `fields` of the halo copies from their owners.
+    fn refresh_halo(&mut self, p: &mut Particles, fields: &[Field]);
+    /// Global minimum.
+    fn min(&self, x: f64) -> f64;
+    /// Global maximum.
+    fn max(&self, x: f64) -> f64;
+    /// Global sums, exact and independent of rank count and order.
+    fn sum_exact(&self, sums: &mut [ExactSum]);
+    /// Global sum of counts.
+    fn sum_count(&self, x: u64) -> u64;
+    /// All ranks' `words` concatenated in rank order, on rank 0 (empty elsewhere).
+    fn gather_root(&self, words: &[f64]) -> Vec<f64>;
+    /// Halo words sent by this rank in the last exchange and refreshes (for profiling).
+    fn halo_words(&self) -> u64;
+}
+
+/// One process, no MPI: no halo, reductions are identities.
+#[derive(Debug, Default)]
+pub struct SerialDomain;
+
+impl Domain for SerialDomain {
+    fn rank(&self) -> usize {
+        0
+    }
+    fn size(&self) -> usize {
+        1
+    }
+    fn exchange(&mut self, p: &mut Particles) -> anyhow::Result<()> {
+        p.drop_halo();
+        Ok(())
+    }
+    fn refresh_halo(&mut self, _: &mut Particles, _: &[Field]) {}
+    fn min(&self, x: f64) -> f64 {
+        x
+    }
+    fn max(&self, x: f64) -> f64 {
+        x
+    }
+    fn sum_exact(&self, _: &mut [ExactSum]) {}
+    fn sum_count(&self, x: u64) -> u64 {
+        x
+    }
+    fn gather_root(&self, words: &[f64]) -> Vec<f64> {
+        words.to_vec()
+    }
+    fn halo_words(&self) -> u64 {
+        0
+    }
+}
+
+/// Strips along x over an MPI communicator.
+pub struct MpiDomain {
+    comm: SimpleCommunicator,
+    rank: usize,
+    size: usize,
+    /// Strip of this rank: [lo, hi).
+    lo: f64,
+    hi: f64,
+    /// Halo width (m): the kernel support.
+    width: f64,
+    /// Owned particles sent as halo to the left and right neighbours.
+    send: [Vec<usize>; 2],
+    /// Where the halo received from left and right starts, and how many.
+    recv: [(usize, usize); 2],
+    halo_words: u64,
+}
+
+const TAG_MIGRATE: i32 = 1;
+const TAG_HALO: i32 = 2;
+const TAG_REFRESH: i32 = 3;
+
+impl MpiDomain {
+    /// Strips with boundaries `cuts` (size-1 increasing x values), halo width `width`.
+    pub fn new(comm: SimpleCommunicator, cuts: &[f64], width: f64) -> anyhow::Result<Self> {
+        let rank = comm.rank() as usize;
+        let size = comm.size() as usize;
+        anyhow::ensure!(cuts.len() + 1 == size, "need {} strip boundaries, got {}", size - 1, cuts.len());
+        let lo = if rank == 0 { f64::NEG_INFINITY } else { cuts[rank - 1] };
+        let hi = if rank + 1 == size { f64::INFINITY } else { cuts[rank] };
+        for w in cuts.windows(2) {
+            anyhow::ensure!(
+                w[1] - w[0] >= width,
+                "strip width {} m is below the kernel support {} m: use fewer ranks or more particles",
+                w[1] - w[0],
+                width
+            );
+        }
+        Ok(Self { comm, rank, size, lo, hi, width, send: [Vec::new(), Vec::new()], recv: [(0, 0); 2], halo_words: 0 })
+    }
+
+    /// Strip boundaries that split `xs` into `ranks` nearly equal counts, placed midway between
+    /// neighbouring distinct x values.
+    pub fn balanced_cuts(xs: &[f64], ranks: usize) -> Vec<f64> {
+        let mut s = xs.to_vec();
+        s.sort_by(f64::total_cmp);
+        (1..ranks)
+            .map(|r| {
+                let k = (r * s.len() / ranks).clamp(1, s.len() - 1);
+                // Move to a gap between distinct values so a lattice column is not split.
+                let mut m = k;
+                while m < s.len() - 1 && s[m] == s[m - 1] {
+                    m += 1;
+                }
+                0.5 * (s[m - 1] + s[m])
+            })
+            .collect()
+    }
+
+    /// This rank's strip [lo, hi).
+    pub fn strip(&self) -> (f64, f64) {
+        (self.lo, self.hi)
+    }
+
+    /// The communicator (for the parallel writer).
+    pub fn comm(&self) -> &SimpleCommunicator {
+        &self.comm
+    }
+
+    fn neighbours(&self) -> [Option<usize>; 2] {
+        [
+            (self.rank > 0).then(|| self.rank - 1),
+            (self.rank + 1 < self.size).then(|| self.rank + 1),
+        ]
+    }
+
+    /// Send `out[side]` to the left/right neighbour and receive from both.
+    fn swap(&self, out: &[Vec<f64>; 2], tag: i32) -> [Vec<f64>; 2] {
+        let nbrs = self.neighbours();
+        let mut got = [Vec::new(), Vec::new()];
+        mpi::request::scope(|scope| {
+            let mut reqs = Vec::new();
+            for side in 0..2 {
+                if let Some(r) = nbrs[side] {
+                    reqs.push(self.comm.process_at_rank(r as i32).immediate_send_with_tag(scope, &out[side][..], tag));
+                }
+            }
+            for side in 0..2 {
+                if let Some(r) = nbrs[side] {
+                    let (v, _) = self.comm.process_at_rank(r as i32).receive_vec_with_tag::<f64>(tag);
+                    got[side] = v;
+                }
+            }
+            for r in reqs {
+                r.wait();
+            }
+        });
+        got
+    }
+}
+
+impl Domain for MpiDomain {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+    fn size(&self) -> usize {
+        self.size
+    }
+
+    fn exchange(&mut self, p: &mut Particles) -> anyhow::Result<()> {
+        p.drop_halo();
+        let fields = p.fields();
+        // Migration.
+        let mut out = [Vec::new(), Vec::new()];
+        let mut keep = vec![true; p.n_owned];
+        for i in 0..p.n_owned {
+            let x = p.pos[i].x;
+            let side = if x < self.lo { 0 } else if x >= self.hi { 1 } else { continue };
+            anyhow::ensure!(
+                self.neighbours()[side].is_some(),
+                "particle {} at x = {x} left the domain",
+                p.gid[i]
+            );
+            p.pack(i, &fields, &mut out[side]);
+            keep[i] = false;
+        }
+        if self.size > 1 {
+            p.retain_owned(&keep);
+            for buf in self.swap(&out, TAG_MIGRATE) {
+                p.push_packed(&buf);
+            }
+            p.n_owned = p.len();
+            for i in 0..p.n_owned {
+                let x = p.pos[i].x;
+                anyhow::ensure!(
+                    x >= self.lo && x < self.hi,
+                    "particle {} at x = {x} moved past a whole strip in one step",
+                    p.gid[i]
+                );
+            }
+        }
+        // Halo.
+        self.send = [Vec::new(), Vec::new()];
+        if self.size == 1 {
+            return Ok(());
+        }
+        let mut out = [Vec::new(), Vec::new()];
+        for i in 0..p.n_owned {
+            let x = p.pos[i].x;
+            if x < self.lo + self.width && self.rank > 0 {
+                self.send[0].push(i);
+                p.pack(i, &fields, &mut out[0]);
+            }
+            if x >= self.hi - self.width && self.rank + 1 < self.size {
+                self.send[1].push(i);
+                p.pack(i, &fields, &mut out[1]);
+            }
+        }
+        self.halo_words = (out[0].len() + out[1].len()) as u64;
+        let got = self.swap(&out, TAG_HALO);
+        let w = p.width(&fields);
+        for side in 0..2 {
+            let start = p.len();
+            p.push_packed(&got[side]);
+            self.recv[side] = (start, got[side].len() / w);
+        }
+        Ok(())
+    }
+
+    fn refresh_halo(&mut self, p: &mut Particles, fields: &[Field]) {
+        if self.size == 1 {
+            return;
+        }
+        let mut out = [Vec::new(), Vec::new()];
+        for side in 0..2 {
+            for &i in &self.send[side] {
+                p.pack(i, fields, &mut out[side]);
+            }
+        }
+        self.halo_words += (out[0].len() + out[1].len()) as u64;
+        let got = self.swap(&out, TAG_REFRESH);
+        for side in 0..2 {
+            p.set_packed(self.recv[side].0, fields, &got[side]);
+        }
+    }
+
+    fn min(&self, x: f64) -> f64 {
+        let mut r = 0.0;
+        self.comm.all_reduce_into(&x, &mut r, SystemOperation::min());
+        r
+    }
+    fn max(&self, x: f64) -> f64 {
+        let mut r = 0.0;
+        self.comm.all_reduce_into(&x, &mut r, SystemOperation::max());
+        r
+    }
+    fn sum_exact(&self, sums: &mut [ExactSum]) {
+        if self.size == 1 {
+            return;
+        }
+        let mine: Vec<u64> = sums.iter().flat_map(|s| {
+            let r = s.raw() as u128;
+            [r as u64, (r >> 64) as u64]
+        }).collect();
+        let mut all = vec![0u64; mine.len() * self.size];
+        self.comm.all_gather_into(&mine[..], &mut all[..]);
+        for s in sums.iter_mut() {
+            s.clear();
+        }
+        for chunk in all.chunks_exact(mine.len()) {
+            for (k, s) in sums.iter_mut().enumerate() {
+                let raw = ((chunk[2 * k + 1] as u128) << 64 | chunk[2 * k] as u128) as i128;
+                s.add_raw(raw);
+            }
+        }
+    }
+    fn sum_count(&self, x: u64) -> u64 {
+        let mut r = 0u64;
+        self.comm.all_reduce_into(&x, &mut r, SystemOperation::sum());
+        r
+    }
+    fn gather_root(&self, words: &[f64]) -> Vec<f64> {
+        let counts: Vec<i32> = {
+            let mut c = vec![0i32; self.size];
+            self.comm.all_gather_into(&(words.len() as i32), &mut c[..]);
+            c
+        };
+        let displs: Vec<i32> = counts.iter().scan(0, |acc, &c| { let d = *acc; *acc += c; Some(d) }).collect();
+        let total: i32 = counts.iter().sum();
+        let mut all = vec![0.0; total as usize];
+        {
+            let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+            self.comm.all_gather_varcount_into(words, &mut part);
+        }
+        if self.rank == 0 { all } else { Vec::new() }
+    }
+    fn halo_words(&self) -> u64 {
+        self.halo_words
+    }
+}

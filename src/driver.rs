@@ -1,0 +1,216 @@
+//! `thermosph run`: set up, decompose into strips, integrate to steady state or the end time,
+//! write snapshots and `summary.json`, and print the result next to the benchmark.
+
+use crate::benchmark::{centre_line_maxima, reference_for, CentreLineMaxima, Reference};
+use crate::domain::{Domain, MpiDomain};
+use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
+use crate::math::{Vector, DIM};
+use crate::output::SnapshotWriter;
+use crate::params::Params;
+use crate::particles::{Field, FLUID};
+use crate::progress::Progress;
+use crate::setup::initial_particles;
+use crate::solver::Solver;
+use anyhow::{Context, Result};
+use mpi::topology::{Communicator, SimpleCommunicator};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What `summary.json` holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Case title.
+    pub title: String,
+    /// Steps taken.
+    pub steps: u64,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Wall time of the time loop (s).
+    pub wall_seconds: f64,
+    /// MPI ranks.
+    pub ranks: usize,
+    /// All particles (fluid and wall).
+    pub particles: u64,
+    /// Fluid particles.
+    pub fluid_particles: u64,
+    /// Steady state reached.
+    pub steady: bool,
+    /// Rayleigh and Prandtl numbers.
+    pub rayleigh: f64,
+    /// Prandtl number.
+    pub prandtl: f64,
+    /// Nu of the hot wall, averaged over the last steady window.
+    pub nu_hot: f64,
+    /// Nu of the cold wall.
+    pub nu_cold: f64,
+    /// Maximum u on x = 1/2 (a/L).
+    pub u_max: f64,
+    /// Its height (L).
+    pub y_u_max: f64,
+    /// Maximum v on y = 1/2 (a/L).
+    pub v_max: f64,
+    /// Its position (L).
+    pub x_v_max: f64,
+    /// Fluid particles x steps / wall seconds.
+    pub particle_updates_per_second: f64,
+    /// de Vahl Davis's values for this Ra, if tabulated.
+    pub reference: Option<Reference>,
+    /// Wall seconds per stage on rank 0 (the physics stages, halo exchange, neighbour search,
+    /// integration).
+    pub stage_seconds: BTreeMap<String, f64>,
+    /// Halo bytes sent per step, all ranks.
+    pub halo_bytes_per_step: f64,
+    /// Window averages of Nu and kinetic energy.
+    pub history: Vec<crate::solver::WindowAverage>,
+}
+
+/// Options of `thermosph run`.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Output folder.
+    pub out: PathBuf,
+    /// Step limit overriding the case.
+    pub max_steps: Option<u64>,
+}
+
+/// Run a case on the ranks of `comm`.
+pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunOptions) -> Result<Summary> {
+    let rank = comm.rank() as usize;
+    let size = comm.size() as usize;
+    if rank == 0 {
+        std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+    }
+    let all = initial_particles(&prm);
+    let total = all.len() as u64;
+    let fluid = all.kind.iter().filter(|&&k| k == FLUID).count() as u64;
+    let xs: Vec<f64> = all.pos.iter().map(|p| p.x).collect();
+    let cuts = MpiDomain::balanced_cuts(&xs, size);
+    let domain = MpiDomain::new(comm, &cuts, prm.support)?;
+    let (lo, hi) = domain.strip();
+    let mut mine = all.clone();
+    let keep: Vec<bool> = xs.iter().map(|&x| x >= lo && x < hi).collect();
+    mine.retain_owned(&keep);
+    drop(all);
+
+    let mut solver = Solver::new(prm.clone(), mine, domain)?;
+    let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p);
+    writer.write(solver.domain.comm(), &solver.p, 0, 0.0)?;
+    let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
+    let mut next_output = prm.output_interval;
+    let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
+    let start = Instant::now();
+    let mut steady = false;
+    while solver.time < prm.end_time && solver.step < max_steps {
+        solver.advance()?;
+        if solver.time >= next_output {
+            writer.write(solver.domain.comm(), &solver.p, solver.step, solver.time)?;
+            next_output += prm.output_interval;
+        }
+        steady = solver.is_steady();
+        let nu = solver.windows.last().map(|w| 0.5 * (w.nu_hot + w.nu_cold));
+        progress.update(solver.step, solver.time, solver.dt, nu);
+        if steady && prm.stop_at_steady {
+            break;
+        }
+    }
+    let wall_seconds = start.elapsed().as_secs_f64();
+    progress.finish();
+    writer.write(solver.domain.comm(), &solver.p, solver.step, solver.time)?;
+
+    // Centre-line maxima from all fluid particles, gathered in global-id order on rank 0.
+    let p = &solver.p;
+    let mut words = Vec::new();
+    for i in 0..p.n_owned {
+        if p.kind[i] == FLUID {
+            p.pack(i, &[Field::Gid, Field::Position, Field::Velocity], &mut words);
+        }
+    }
+    let gathered = solver.domain.gather_root(&words);
+    let maxima = if rank == 0 { fluid_maxima(&prm, &gathered) } else { CentreLineMaxima::default() };
+
+    let last = solver.windows.last().copied().unwrap_or_default();
+    let mut stage_seconds: BTreeMap<String, f64> = solver
+        .pipeline
+        .names()
+        .into_iter()
+        .zip(&solver.pipeline.timers)
+        .map(|(n, t)| (n.to_string(), t.as_secs_f64()))
+        .collect();
+    stage_seconds.insert("halo_exchange".into(), solver.t_exchange.as_secs_f64());
+    stage_seconds.insert("neighbour_search".into(), solver.t_neighbours.as_secs_f64());
+    stage_seconds.insert("integration".into(), solver.t_integrate.as_secs_f64());
+    let halo_words = solver.domain.sum_count(solver.halo_words);
+    let unit_v = prm.length / prm.alpha.max(1e-300);
+    let summary = Summary {
+        title: String::new(),
+        steps: solver.step,
+        time: solver.time,
+        wall_seconds,
+        ranks: size,
+        particles: total,
+        fluid_particles: fluid,
+        steady,
+        rayleigh: prm.rayleigh,
+        prandtl: prm.prandtl,
+        nu_hot: last.nu_hot,
+        nu_cold: last.nu_cold,
+        u_max: maxima.u_max * unit_v,
+        y_u_max: maxima.y_u_max / prm.length,
+        v_max: maxima.v_max * unit_v,
+        x_v_max: maxima.x_v_max / prm.length,
+        particle_updates_per_second: fluid as f64 * solver.step as f64 / wall_seconds.max(1e-9),
+        reference: reference_for(prm.rayleigh, prm.prandtl),
+        stage_seconds,
+        halo_bytes_per_step: 8.0 * halo_words as f64 / solver.step.max(1) as f64,
+        history: solver.windows.clone(),
+    };
+    if rank == 0 {
+        write_json(&opts.out.join("summary.json"), &summary)?;
+    }
+    Ok(summary)
+}
+
+fn fluid_maxima(prm: &Params, gathered: &[f64]) -> CentreLineMaxima {
+    let w = 1 + 2 * DIM;
+    let mut recs: Vec<&[f64]> = gathered.chunks_exact(w).collect();
+    recs.sort_by_key(|r| r[0].to_bits());
+    let pos: Vec<Vector> = recs.iter().map(|r| Vector::from_column_slice(&r[1..1 + DIM])).collect();
+    let vel: Vec<Vector> = recs.iter().map(|r| Vector::from_column_slice(&r[1 + DIM..1 + 2 * DIM])).collect();
+    match prm.kernel {
+        KernelKind::WendlandC2 => centre_line_maxima(&WendlandC2::new(prm.h), &pos, &vel, prm.width, prm.height, 400),
+        KernelKind::CubicSpline => centre_line_maxima(&CubicSpline::new(prm.h), &pos, &vel, prm.width, prm.height, 400),
+    }
+}
+
+fn write_json(path: &Path, s: &Summary) -> Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(s)?)?;
+    std::fs::rename(&tmp, path)?;
+    Ok(())
+}
+
+/// The result next to the benchmark, for the terminal.
+pub fn report(s: &Summary) -> String {
+    let mut out = format!(
+        "steps {}  time {:.6e} s  wall {:.1} s  ranks {}  particles {}  steady {}\n",
+        s.steps, s.time, s.wall_seconds, s.ranks, s.particles, s.steady
+    );
+    out += &format!("Ra = {:.4e}  Pr = {:.4}\n", s.rayleigh, s.prandtl);
+    out += "               thermosph   de Vahl Davis   error\n";
+    let row = |name: &str, got: f64, want: Option<f64>| match want {
+        Some(w) => format!("{name:<14} {got:>9.4}   {w:>13.4}   {:>+6.2}%\n", 100.0 * (got / w - 1.0)),
+        None => format!("{name:<14} {got:>9.4}\n"),
+    };
+    let r = s.reference;
+    out += &row("Nu (hot wall)", s.nu_hot, r.map(|r| r.nu));
+    out += &row("Nu (cold wall)", s.nu_cold, r.map(|r| r.nu));
+    out += &row("u_max", s.u_max, r.map(|r| r.u_max));
+    out += &row("  at y", s.y_u_max, r.map(|r| r.y_u_max));
+    out += &row("v_max", s.v_max, r.map(|r| r.v_max));
+    out += &row("  at x", s.x_v_max, r.map(|r| r.x_v_max));
+    out += &format!("particle updates per second: {:.3e}\n", s.particle_updates_per_second);
+    out
+}
+

@@ -1,0 +1,188 @@
+//! SPH smoothing kernels behind one trait, so that inner loops are monomorphised per kernel
+//! (static dispatch), and the kernel is chosen by the case (`resolution.kernel`).
+
+use crate::math::{pi, DIM};
+use serde::{Deserialize, Serialize};
+
+/// A radially symmetric smoothing kernel W(r, h) with compact support `support_factor() * h`.
+pub trait Kernel: Copy + Send + Sync + 'static {
+    /// Kernel for smoothing length `h` (m).
+    fn new(h: f64) -> Self;
+    /// Support radius in units of h.
+    fn support_factor() -> f64;
+    /// Smoothing length h (m).
+    fn h(&self) -> f64;
+    /// Support radius (m): W = 0 beyond it.
+    fn support(&self) -> f64 {
+        Self::support_factor() * self.h()
+    }
+    /// W(r) in 1/m^DIM.
+    fn w(&self, r: f64) -> f64;
+    /// dW/dr in 1/m^(DIM+1); non-positive.
+    fn dw_dr(&self, r: f64) -> f64;
+}
+
+/// Kernels a case can name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KernelKind {
+    /// Wendland (1995) C2, support 2h.
+    WendlandC2,
+    /// Monaghan & Lattanzio (1985) cubic B-spline, support 2h.
+    CubicSpline,
+}
+
+/// Wendland C2: W = sigma/h^d (1 - q/2)^4 (2q + 1), q = r/h < 2;
+/// sigma = 7/(4 pi) in 2-D, 21/(16 pi) in 3-D (Dehnen & Aly 2012, Table 1 rescaled to support 2h).
+#[derive(Debug, Clone, Copy)]
+pub struct WendlandC2 {
+    h: f64,
+    norm: f64,
+}
+
+impl Kernel for WendlandC2 {
+    fn new(h: f64) -> Self {
+        let sigma = match DIM {
+            2 => 7.0 / (4.0 * pi()),
+            3 => 21.0 / (16.0 * pi()),
+            _ => unreachable!("Wendland C2 is defined here for 2-D and 3-D"),
+        };
+        Self { h, norm: sigma / h.powi(DIM as i32) }
+    }
+    fn support_factor() -> f64 {
+        2.0
+    }
+    fn h(&self) -> f64 {
+        self.h
+    }
+    #[inline(always)]
+    fn w(&self, r: f64) -> f64 {
+        let q = r / self.h;
+        if q >= 2.0 {
+            return 0.0;
+        }
+        let t = 1.0 - 0.5 * q;
+        self.norm * t * t * t * t * (2.0 * q + 1.0)
+    }
+    #[inline(always)]
+    fn dw_dr(&self, r: f64) -> f64 {
+        let q = r / self.h;
+        if q >= 2.0 {
+            return 0.0;
+        }
+        let t = 1.0 - 0.5 * q;
+        -5.0 * q * t * t * t * self.norm / self.h
+    }
+}
+
+/// Cubic B-spline: W = sigma/h^d {1 - 3/2 q^2 + 3/4 q^3 (q < 1); 1/4 (2 - q)^3 (1 <= q < 2)};
+/// sigma = 10/(7 pi) in 2-D, 1/pi in 3-D (Monaghan 1992).
+#[derive(Debug, Clone, Copy)]
+pub struct CubicSpline {
+    h: f64,
+    norm: f64,
+}
+
+impl Kernel for CubicSpline {
+    fn new(h: f64) -> Self {
+        let sigma = match DIM {
+            2 => 10.0 / (7.0 * pi()),
+            3 => 1.0 / pi(),
+            _ => unreachable!("the cubic spline is defined here for 2-D and 3-D"),
+        };
+        Self { h, norm: sigma / h.powi(DIM as i32) }
+    }
+    fn support_factor() -> f64 {
+        2.0
+    }
+    fn h(&self) -> f64 {
+        self.h
+    }
+    #[inline(always)]
+    fn w(&self, r: f64) -> f64 {
+        let q = r / self.h;
+        if q < 1.0 {
+            self.norm * (1.0 - 1.5 * q * q + 0.75 * q * q * q)
+        } else if q < 2.0 {
+            let t = 2.0 - q;
+            self.norm * 0.25 * t * t * t
+        } else {
+            0.0
+        }
+    }
+    #[inline(always)]
+    fn dw_dr(&self, r: f64) -> f64 {
+        let q = r / self.h;
+        let dq = if q < 1.0 {
+            -3.0 * q + 2.25 * q * q
+        } else if q < 2.0 {
+            let t = 2.0 - q;
+            -0.75 * t * t
+        } else {
+            0.0
+        };
+        self.norm * dq / self.h
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Vector;
+
+    /// Sums over a fine lattice approximate the integrals: int W = 1, int r_x dW/dx = -1
+    /// (first moment of the gradient), int grad W = 0.
+    fn moments<K: Kernel>() {
+        let h = 1.0;
+        let k = K::new(h);
+        let dx = 0.01;
+        let n = (k.support() / dx).ceil() as i64 + 1;
+        let (mut zeroth, mut grad_moment, mut grad) = (0.0, 0.0, Vector::zeros());
+        for i in -n..=n {
+            for j in -n..=n {
+                let r = Vector::new(i as f64 * dx + 0.3 * dx, j as f64 * dx + 0.1 * dx);
+                let d = r.norm();
+                let vol = dx * dx;
+                zeroth += k.w(d) * vol;
+                if d > 0.0 {
+                    let g = r * (k.dw_dr(d) / d);
+                    grad_moment += r.x * g.x * vol;
+                    grad += g * vol;
+                }
+            }
+        }
+        assert!((zeroth - 1.0).abs() < 1e-6, "normalisation {zeroth}");
+        assert!((grad_moment + 1.0).abs() < 1e-4, "gradient moment {grad_moment}");
+        assert!(grad.norm() < 1e-6, "gradient sum {}", grad.norm());
+    }
+
+    #[test]
+    fn wendland_c2_moments() {
+        moments::<WendlandC2>();
+    }
+
+    #[test]
+    fn cubic_spline_moments() {
+        moments::<CubicSpline>();
+    }
+
+    /// dW/dr agrees with a centred finite difference of W.
+    fn derivative<K: Kernel>() {
+        let k = K::new(0.7);
+        for i in 1..140 {
+            let r = i as f64 * 0.01;
+            let fd = (k.w(r + 1e-6) - k.w(r - 1e-6)) / 2e-6;
+            assert!((fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()), "r={r}: {fd} vs {}", k.dw_dr(r));
+        }
+    }
+
+    #[test]
+    fn wendland_c2_derivative() {
+        derivative::<WendlandC2>();
+    }
+
+    #[test]
+    fn cubic_spline_derivative() {
+        derivative::<CubicSpline>();
+    }
+}

@@ -1,0 +1,25 @@
+//! thermosph: MPI-parallel number-density SPH for thermally driven flow.
+//!
+//! Layers: `case` (what the file says) -> `params` (what follows from it) -> `setup` (particles)
+//! -> `pipeline` (the physics stages the case calls for, from `physics`) driven by `solver`
+//! (kick-drift-kick) over a `domain` (MPI strips and halos), with `output` (parallel HDF5) and
+//! `driver` (the run command).
+#![warn(missing_docs)]
+
+pub mod benchmark;
+pub mod case;
+pub mod check;
+pub mod domain;
+pub mod driver;
+pub mod exact_sum;
+pub mod kernel;
+pub mod math;
+pub mod neighbours;
+pub mod output;
+pub mod params;
+pub mod particles;
+pub mod physics;
+pub mod pipeline;
+pub mod progress;
+pub mod setup;
+pub mod solver;

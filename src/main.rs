@@ -1,0 +1,94 @@
+//! The `thermosph` command line.
+
+use anyhow::{Context, Result};
+use mpi::topology::Communicator;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use thermosph::{case, driver, params};
+
+#[derive(Parser)]
+#[command(name = "thermosph", version, about = "MPI-parallel SPH for thermally driven flow")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a case (under `mpirun -n N` for N ranks).
+    Run {
+        /// Case file (TOML).
+        case: PathBuf,
+        /// Output folder for snapshots and summary.json.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Stop after this many steps.
+        #[arg(long)]
+        max_steps: Option<u64>,
+        /// Override a case key, e.g. --set resolution.nx=100 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Validate a case and print the derived parameters without running.
+    Check {
+        /// Case file (TOML).
+        case: PathBuf,
+        /// Override a case key (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+}
+
+fn load(path: &PathBuf, sets: &[String]) -> Result<(case::Case, params::Params, String)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let keys: Vec<String> = sets.iter().filter_map(|s| s.split_once('=').map(|(k, _)| k.trim().to_string())).collect();
+    let c = case::parse(&text, sets).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let prm = params::derive(&c, &text, &keys).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let effective = toml::to_string(&c).context("serialising the case")?;
+    Ok((c, prm, effective))
+}
+
+fn main() {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Check { case, sets } => match load(&case, &sets) {
+            Ok((c, prm, _)) => print!("{}", thermosph::check::describe(&c, &prm)),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                std::process::exit(2);
+            }
+        },
+        Command::Run { case, out, max_steps, sets } => {
+            let universe = mpi::initialize().expect("MPI initialises once");
+            install_abort_hook();
+            let world = universe.world();
+            let rank = world.rank();
+            let result = load(&case, &sets).and_then(|(_, prm, text)| {
+                driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps })
+            });
+            match result {
+                Ok(s) => {
+                    if rank == 0 {
+                        print!("{}", driver::report(&s));
+                    }
+                }
+                Err(e) => {
+                    eprintln!("thermosph: rank {rank}: error: {e:#}");
+                    world.abort(1);
+                }
+            }
+        }
+    }
+}
+
+/// A panic on one rank ends the whole job at once (TOOLCHAIN.md pitfall 2).
+fn install_abort_hook() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        default(info);
+        // SAFETY: MPI is initialised; MPI_Abort does not return.
+        unsafe {
+            mpi::ffi::MPI_Abort(mpi::ffi::RSMPI_COMM_WORLD, 101);
+        }
+    }));
+}

@@ -1,0 +1,231 @@
+//! Parallel HDF5 snapshots written collectively by all ranks, in global-id order (so files from
+//! different rank counts compare equal), with an XDMF index for ParaView. Each rank first sends
+//! its particles to the rank that holds their block of global ids, then every rank writes its
+//! contiguous block with one collective H5Dwrite per dataset.
+
+use crate::math::DIM;
+use crate::particles::{Field, Particles};
+use anyhow::{ensure, Context, Result};
+use hdf5::types::VarLenUnicode;
+use hdf5_sys::{h5, h5d, h5p, h5s, h5t};
+use mpi::collective::CommunicatorCollectives;
+use mpi::datatype::{Partition, PartitionMut};
+use mpi::topology::{Communicator, SimpleCommunicator};
+use mpi::traits::AsRaw;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Fields written to snapshots, where present.
+pub const OUTPUT_FIELDS: [Field; 7] = [
+    Field::Gid,
+    Field::Kind,
+    Field::Position,
+    Field::Velocity,
+    Field::NumberDensity,
+    Field::Pressure,
+    Field::Temperature,
+];
+
+/// Writes `snap_NNNNN.h5` files and `snapshots.xmf` into one folder.
+pub struct SnapshotWriter {
+    dir: PathBuf,
+    total: u64,
+    case_text: String,
+    written: Vec<(String, u64, f64)>,
+    fields: Vec<(Field, usize)>,
+}
+
+impl SnapshotWriter {
+    /// A writer for `total` particles; `case_text` goes into every file as an attribute.
+    pub fn new(dir: &Path, total: u64, case_text: String, p: &Particles) -> Self {
+        let fields = OUTPUT_FIELDS
+            .iter()
+            .filter_map(|&f| p.column(f).map(|c| (f, c.width())))
+            .collect();
+        Self { dir: dir.to_path_buf(), total, case_text, written: Vec::new(), fields }
+    }
+
+    /// Write one snapshot collectively (every rank must call this).
+    pub fn write(&mut self, comm: &SimpleCommunicator, p: &Particles, step: u64, time: f64) -> Result<PathBuf> {
+        let name = format!("snap_{:06}.h5", self.written.len());
+        let path = self.dir.join(&name);
+        let (start, block) = self.redistribute(comm, p);
+        let count = block.len() / self.record_width();
+        write_file(comm, &path, &self.fields, self.total, start, count, &block, step, time, &self.case_text)
+            .with_context(|| format!("writing {}", path.display()))?;
+        self.written.push((name, step, time));
+        if comm.rank() == 0 {
+            self.write_xdmf()?;
+        }
+        Ok(path)
+    }
+
+    fn record_width(&self) -> usize {
+        self.fields.iter().map(|(_, w)| w).sum()
+    }
+
+    /// Send owned particles to the owner of their global-id block; return this rank's first
+    /// global id and its records sorted by global id.
+    fn redistribute(&self, comm: &SimpleCommunicator, p: &Particles) -> (u64, Vec<f64>) {
+        let size = comm.size() as u64;
+        let rank = comm.rank() as u64;
+        let block_start = |r: u64| r * self.total / size;
+        let owner = |g: u64| ((g + 1) * size - 1) / self.total.max(1);
+        let fields: Vec<Field> = self.fields.iter().map(|(f, _)| *f).collect();
+        let w = self.record_width();
+        let mut per: Vec<Vec<f64>> = vec![Vec::new(); size as usize];
+        for i in 0..p.n_owned {
+            let mut r = owner(p.gid[i]).min(size - 1);
+            while block_start(r) > p.gid[i] {
+                r -= 1;
+            }
+            while r + 1 < size && block_start(r + 1) <= p.gid[i] {
+                r += 1;
+            }
+            p.pack(i, &fields, &mut per[r as usize]);
+        }
+        let send_counts: Vec<i32> = per.iter().map(|v| v.len() as i32).collect();
+        let mut recv_counts = vec![0i32; size as usize];
+        comm.all_to_all_into(&send_counts[..], &mut recv_counts[..]);
+        let displ = |c: &[i32]| -> Vec<i32> {
+            c.iter().scan(0, |a, &x| {
+                let d = *a;
+                *a += x;
+                Some(d)
+            })
+            .collect()
+        };
+        let send: Vec<f64> = per.concat();
+        let mut recv = vec![0.0f64; recv_counts.iter().sum::<i32>() as usize];
+        {
+            let sd = displ(&send_counts);
+            let rd = displ(&recv_counts);
+            let s = Partition::new(&send[..], &send_counts[..], &sd[..]);
+            let mut r = PartitionMut::new(&mut recv[..], &recv_counts[..], &rd[..]);
+            comm.all_to_all_varcount_into(&s, &mut r);
+        }
+        let start = block_start(rank);
+        let n = (block_start(rank + 1) - start) as usize;
+        let mut sorted = vec![0.0; n * w];
+        for rec in recv.chunks_exact(w) {
+            let g = rec[0].to_bits() - start;
+            sorted[g as usize * w..(g as usize + 1) * w].copy_from_slice(rec);
+        }
+        (start, sorted)
+    }
+
+    /// `snapshots.xmf`: a temporal collection ParaView opens directly.
+    fn write_xdmf(&self) -> Result<()> {
+        let n = self.total;
+        let mut x = String::new();
+        writeln!(x, "<?xml version=\"1.0\" ?>\n<Xdmf Version=\"3.0\">\n <Domain>")?;
+        writeln!(x, "  <Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">")?;
+        for (file, step, time) in &self.written {
+            writeln!(x, "   <Grid Name=\"step {step}\" GridType=\"Uniform\">\n    <Time Value=\"{time:e}\"/>")?;
+            writeln!(x, "    <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{n}\"/>")?;
+            let geom = if DIM == 2 { "XY" } else { "XYZ" };
+            writeln!(x, "    <Geometry GeometryType=\"{geom}\">")?;
+            writeln!(x, "     <DataItem Dimensions=\"{n} {DIM}\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">{file}:/position</DataItem>\n    </Geometry>")?;
+            for (f, w) in &self.fields {
+                if *f == Field::Position {
+                    continue;
+                }
+                let (kind, dims) = if *w == 1 { ("Scalar", format!("{n}")) } else { ("Vector", format!("{n} {w}")) };
+                let (ty, prec) = match f {
+                    Field::Gid => ("UInt", 8),
+                    Field::Kind => ("UChar", 1),
+                    _ => ("Float", 8),
+                };
+                writeln!(x, "    <Attribute Name=\"{}\" AttributeType=\"{kind}\" Center=\"Node\">", f.name())?;
+                writeln!(x, "     <DataItem Dimensions=\"{dims}\" NumberType=\"{ty}\" Precision=\"{prec}\" Format=\"HDF\">{file}:/{}</DataItem>\n    </Attribute>", f.name())?;
+            }
+            writeln!(x, "   </Grid>")?;
+        }
+        writeln!(x, "  </Grid>\n </Domain>\n</Xdmf>")?;
+        let tmp = self.dir.join("snapshots.xmf.tmp");
+        std::fs::write(&tmp, x)?;
+        std::fs::rename(&tmp, self.dir.join("snapshots.xmf"))?;
+        Ok(())
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_file(
+    comm: &SimpleCommunicator,
+    path: &Path,
+    fields: &[(Field, usize)],
+    total: u64,
+    start: u64,
+    count: usize,
+    block: &[f64],
+    step: u64,
+    time: f64,
+    case_text: &str,
+) -> Result<()> {
+    let file = hdf5::File::with_options().with_fapl(|p| p.mpio(comm.as_raw(), None)).create(path)?;
+    file.new_attr::<u64>().create("step")?.write_scalar(&step)?;
+    file.new_attr::<f64>().create("time")?.write_scalar(&time)?;
+    file.new_attr::<u64>().create("ranks")?.write_scalar(&(comm.size() as u64))?;
+    let text: VarLenUnicode = case_text.parse().map_err(|e| anyhow::anyhow!("case text: {e:?}"))?;
+    file.new_attr::<VarLenUnicode>().create("case")?.write_scalar(&text)?;
+    let w: usize = fields.iter().map(|(_, w)| w).sum();
+    let mut offset = 0;
+    for &(f, fw) in fields {
+        let shape: Vec<usize> = if fw == 1 { vec![total as usize] } else { vec![total as usize, fw] };
+        let column = |k: usize| block.chunks_exact(w).map(move |rec| rec[offset + k]);
+        let ds;
+        match f {
+            Field::Gid => {
+                ds = file.new_dataset::<u64>().shape(shape).create(f.name())?;
+                let data: Vec<u64> = column(0).map(f64::to_bits).collect();
+                collective_write(&ds, *h5t::H5T_NATIVE_UINT64, start, count, fw, data.as_ptr().cast())?;
+            }
+            Field::Kind => {
+                ds = file.new_dataset::<u8>().shape(shape).create(f.name())?;
+                let data: Vec<u8> = column(0).map(|x| x as u8).collect();
+                collective_write(&ds, *h5t::H5T_NATIVE_UINT8, start, count, fw, data.as_ptr().cast())?;
+            }
+            _ => {
+                ds = file.new_dataset::<f64>().shape(shape).create(f.name())?;
+                let data: Vec<f64> = block.chunks_exact(w).flat_map(|rec| rec[offset..offset + fw].to_vec()).collect();
+                collective_write(&ds, *h5t::H5T_NATIVE_DOUBLE, start, count, fw, data.as_ptr().cast())?;
+            }
+        }
+        ds.new_attr::<VarLenUnicode>()
+            .create("units")?
+            .write_scalar(&f.units().parse::<VarLenUnicode>().map_err(|e| anyhow::anyhow!("{e:?}"))?)?;
+        offset += fw;
+    }
+    file.close()?;
+    Ok(())
+}
+
+/// Rows `start..start+count` of `ds` (each `width` wide) from `data`, as one collective MPI-IO
+/// write (hdf5-metno's own writes are independent; TOOLCHAIN.md pitfall 1).
+fn collective_write(ds: &hdf5::Dataset, mem_type: hdf5_sys::h5i::hid_t, start: u64, count: usize, width: usize, data: *const std::ffi::c_void) -> Result<()> {
+    let rank = if width == 1 { 1 } else { 2 };
+    let st: [h5::hsize_t; 2] = [start, 0];
+    let cnt: [h5::hsize_t; 2] = [count as u64, width as u64];
+    let one: [h5::hsize_t; 2] = [1, width as u64];
+    // SAFETY: ids are created and closed here; `data` holds count*width elements of mem_type.
+    unsafe {
+        let fspace = h5d::H5Dget_space(ds.id());
+        let mspace;
+        if count > 0 {
+            h5s::H5Sselect_hyperslab(fspace, h5s::H5S_seloper_t::H5S_SELECT_SET, st.as_ptr(), std::ptr::null(), cnt.as_ptr(), std::ptr::null());
+            mspace = h5s::H5Screate_simple(rank, cnt.as_ptr(), std::ptr::null());
+        } else {
+            h5s::H5Sselect_none(fspace);
+            mspace = h5s::H5Screate_simple(rank, one.as_ptr(), std::ptr::null());
+            h5s::H5Sselect_none(mspace);
+        }
+        let dxpl = h5p::H5Pcreate(*h5p::H5P_CLS_DATASET_XFER);
+        h5p::H5Pset_dxpl_mpio(dxpl, h5p::H5FD_mpio_xfer_t::H5FD_MPIO_COLLECTIVE);
+        let status = h5d::H5Dwrite(ds.id(), mem_type, mspace, fspace, dxpl, data);
+        h5p::H5Pclose(dxpl);
+        h5s::H5Sclose(mspace);
+        h5s::H5Sclose(fspace);
+        ensure!(status >= 0, "collective H5Dwrite failed");
+    }
+    Ok(())
+}

@@ -1,0 +1,450 @@
+//! Parameters derived from a case: spacing, smoothing length, fluid properties in both forms
+//! (physical and dimensionless), sound speed, particle mass and the time-step limits.
+
+use crate::case::{Buoyancy, Case, CaseError, WallThermal};
+use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
+use crate::math::Vector;
+use crate::physics::{BodyForce, EquationOfState};
+use serde::Serialize;
+
+/// The four sides a wall group can stand on.
+pub const SIDES: [&str; 4] = ["left", "right", "bottom", "top"];
+
+/// One wall group: a side with its thermal condition.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct WallGroup {
+    /// Side name.
+    pub side: &'static str,
+    /// Fixed temperature of an isothermal wall (K); `None` for adiabatic walls.
+    pub temperature: Option<f64>,
+}
+
+/// Everything the solver needs, derived once from the case.
+#[derive(Debug, Clone, Serialize)]
+pub struct Params {
+    /// Box width and height (m).
+    pub width: f64,
+    /// Box height (m).
+    pub height: f64,
+    /// Fluid particles along x and y.
+    pub nx: usize,
+    /// Fluid particles along y.
+    pub ny: usize,
+    /// Particle spacing (m).
+    pub dx: f64,
+    /// Smoothing length (m).
+    pub h: f64,
+    /// Kernel support radius (m).
+    pub support: f64,
+    /// Kernel.
+    pub kernel: KernelKind,
+    /// Wall layers.
+    pub wall_layers: usize,
+    /// Wall groups, in kind order (kind = 1 + index).
+    pub walls: Vec<WallGroup>,
+    /// Reference density (kg/m^3).
+    pub rho0: f64,
+    /// Particle mass per unit depth (kg/m^(3-d)): rho0 / n of the full lattice.
+    pub mass: f64,
+    /// Number density of the full lattice (1/m^d).
+    pub n0: f64,
+    /// Dynamic viscosity (Pa s), with flow.
+    pub mu: f64,
+    /// Thermal conductivity (W/(m K)), with heat.
+    pub k: f64,
+    /// Heat capacity (J/(kg K)), with heat.
+    pub cp: f64,
+    /// Expansion coefficient (1/K).
+    pub beta: f64,
+    /// Kinematic viscosity (m^2/s).
+    pub nu: f64,
+    /// Thermal diffusivity (m^2/s).
+    pub alpha: f64,
+    /// Length scale of Ra and Nu (m).
+    pub length: f64,
+    /// Wall temperature difference (K).
+    pub delta_t: f64,
+    /// Gravity magnitude (m/s^2).
+    pub gravity: f64,
+    /// Rayleigh number.
+    pub rayleigh: f64,
+    /// Prandtl number.
+    pub prandtl: f64,
+    /// Buoyancy velocity scale sqrt(g beta dT L) (m/s).
+    pub velocity_scale: f64,
+    /// Sound speed c0 (m/s), with flow.
+    pub c0: f64,
+    /// Initial temperature (K), with heat.
+    pub t_init: f64,
+    /// Reference temperature T0 (K).
+    pub t_ref: f64,
+    /// Equation of state, with flow.
+    pub eos: Option<EquationOfState>,
+    /// Body force, with flow.
+    pub body: BodyForce,
+    /// Heat transport on.
+    pub thermal: bool,
+    /// Momentum equation on.
+    pub flow: bool,
+    /// End time (s).
+    pub end_time: f64,
+    /// Step limit.
+    pub max_steps: Option<u64>,
+    /// Time between snapshots (s).
+    pub output_interval: f64,
+    /// Steady-state window (s).
+    pub steady_window: f64,
+    /// Steady tolerances (change, balance).
+    pub steady_tolerance: f64,
+    /// Hot/cold Nu balance tolerance.
+    pub balance_tolerance: f64,
+    /// Stop at steady state.
+    pub stop_at_steady: bool,
+}
+
+impl Params {
+    /// Origin of the global cell grid: below-left of every wall particle.
+    pub fn origin(&self) -> Vector {
+        let t = (self.wall_layers as f64 + 1.0) * self.dx;
+        Vector::new(-t, -t)
+    }
+
+    /// Names of the active physical effects, in pipeline order.
+    pub fn effects(&self) -> Vec<String> {
+        let mut e = Vec::new();
+        if self.flow {
+            e.push("summation number density".to_string());
+            let eos = match &self.eos {
+                Some(EquationOfState::Linear { .. }) => "linear equation of state",
+                Some(EquationOfState::Modified { .. }) => "modified thermal equation of state",
+                None => "",
+            };
+            e.push(eos.into());
+            e.push("pressure force".into());
+            e.push("viscous force".into());
+            match self.body {
+                BodyForce::Gravity { .. } => e.push("gravity".into()),
+                BodyForce::Boussinesq { .. } => e.push("Boussinesq buoyancy".into()),
+                BodyForce::None => {}
+            }
+        }
+        if !self.walls.is_empty() {
+            e.push("Adami 2012 walls".into());
+        }
+        if self.thermal {
+            e.push("heat conduction".into());
+        }
+        e
+    }
+}
+
+/// Derive and validate. `text` is the file as written (for line numbers); `overridden` the keys
+/// given with `--set`.
+pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, CaseError> {
+    let err = |key: &str, value: String, message: String| CaseError {
+        key: key.into(),
+        line: if overridden.iter().any(|o| o == key) { None } else { crate::case::line_of(text, key) },
+        value,
+        message: if overridden.iter().any(|o| o == key) { format!("{message} (set with --set)") } else { message },
+    };
+    let positive = |key: &str, v: f64| -> Result<f64, CaseError> {
+        if v > 0.0 && v.is_finite() {
+            Ok(v)
+        } else {
+            Err(err(key, v.to_string(), "must be a positive number".into()))
+        }
+    };
+    let required = |key: &str, v: Option<f64>, why: &str| -> Result<f64, CaseError> {
+        match v {
+            Some(x) => positive(key, x),
+            None => Err(CaseError { key: key.into(), value: String::new(), line: None, message: format!("missing: {why}") }),
+        }
+    };
+
+    let width = positive("geometry.width", case.geometry.width)?;
+    let height = positive("geometry.height", case.geometry.height)?;
+    let r = &case.resolution;
+    if r.nx < 2 {
+        return Err(err("resolution.nx", r.nx.to_string(), "needs at least 2 particles".into()));
+    }
+    let dx = width / r.nx as f64;
+    let ny = match r.ny {
+        Some(n) => n,
+        None => {
+            let f = height / dx;
+            if (f - f.round()).abs() > 1e-9 * f {
+                return Err(err(
+                    "resolution.nx",
+                    r.nx.to_string(),
+                    format!("height/dx = {f} is not a whole number; give resolution.ny"),
+                ));
+            }
+            f.round() as usize
+        }
+    };
+    if ((height / ny as f64) - dx).abs() > 1e-9 * dx {
+        return Err(err("resolution.ny", ny.to_string(), format!("spacing height/ny must equal width/nx = {dx}")));
+    }
+    let h_factor = positive("resolution.h_factor", r.h_factor)?;
+    if !(0.8..=3.0).contains(&h_factor) {
+        return Err(err("resolution.h_factor", h_factor.to_string(), "must lie in [0.8, 3] (h/dx)".into()));
+    }
+    let h = h_factor * dx;
+    let support_factor = match r.kernel {
+        KernelKind::WendlandC2 => WendlandC2::support_factor(),
+        KernelKind::CubicSpline => CubicSpline::support_factor(),
+    };
+    let support = support_factor * h;
+    let min_layers = (support / dx).ceil() as usize;
+    let wall_layers = r.wall_layers.unwrap_or(min_layers);
+    if wall_layers < min_layers {
+        return Err(err(
+            "resolution.wall_layers",
+            wall_layers.to_string(),
+            format!("needs at least {min_layers} layers to fill the kernel support"),
+        ));
+    }
+    let n0 = match r.kernel {
+        KernelKind::WendlandC2 => lattice_number_density(&WendlandC2::new(h), dx),
+        KernelKind::CubicSpline => lattice_number_density(&CubicSpline::new(h), dx),
+    };
+
+    let thermal = case.thermal.is_some();
+    let flow = case.flow.is_some();
+    if !thermal && !flow {
+        return Err(CaseError {
+            key: "flow".into(),
+            value: String::new(),
+            line: None,
+            message: "the case names no effect: give [thermal], [flow] or both".into(),
+        });
+    }
+
+    // Walls.
+    let mut walls = Vec::new();
+    let sides = [&case.walls.left, &case.walls.right, &case.walls.bottom, &case.walls.top];
+    for (side, w) in SIDES.iter().zip(sides) {
+        let Some(w) = w else { continue };
+        let key = format!("walls.{side}.temperature");
+        let temperature = match (w.thermal, w.temperature) {
+            (WallThermal::Isothermal, Some(t)) if t.is_finite() => Some(t),
+            (WallThermal::Isothermal, Some(t)) => return Err(err(&key, t.to_string(), "must be finite".into())),
+            (WallThermal::Isothermal, None) => {
+                return Err(err(&format!("walls.{side}"), String::new(), "an isothermal wall needs `temperature`".into()))
+            }
+            (WallThermal::Adiabatic, Some(t)) => {
+                return Err(err(&key, t.to_string(), "an adiabatic wall takes no temperature".into()))
+            }
+            (WallThermal::Adiabatic, None) => None,
+        };
+        if temperature.is_some() && !thermal {
+            return Err(err(&key, String::new(), "an isothermal wall needs a [thermal] section".into()));
+        }
+        walls.push(WallGroup { side, temperature });
+    }
+    let wall_t: Vec<f64> = walls.iter().filter_map(|w| w.temperature).collect();
+    let delta_t = if wall_t.len() >= 2 {
+        wall_t.iter().cloned().fold(f64::MIN, f64::max) - wall_t.iter().cloned().fold(f64::MAX, f64::min)
+    } else {
+        0.0
+    };
+
+    // Fluid.
+    let f = &case.fluid;
+    let rho0 = positive("fluid.density", f.density)?;
+    let length = match f.length_scale {
+        Some(l) => positive("fluid.length_scale", l)?,
+        None => width,
+    };
+    let gravity = case.flow.as_ref().map(|fl| fl.gravity).unwrap_or(0.0);
+    if !(gravity >= 0.0 && gravity.is_finite()) {
+        return Err(err("flow.gravity", gravity.to_string(), "must be a non-negative magnitude (it points along -y)".into()));
+    }
+    let cp = if thermal { required("fluid.heat_capacity", f.heat_capacity, "[thermal] needs fluid.heat_capacity")? } else { 1.0 };
+    let (mu, k, beta);
+    match (f.rayleigh, f.prandtl) {
+        (Some(ra), Some(pr)) => {
+            let ra = positive("fluid.rayleigh", ra)?;
+            let pr = positive("fluid.prandtl", pr)?;
+            if f.conductivity.is_some() {
+                return Err(err("fluid.conductivity", String::new(), "give conductivity or rayleigh/prandtl, not both".into()));
+            }
+            if delta_t <= 0.0 || gravity <= 0.0 {
+                return Err(err(
+                    "fluid.rayleigh",
+                    ra.to_string(),
+                    "Ra and Pr need two isothermal walls of different temperature and flow.gravity > 0".into(),
+                ));
+            }
+            // Ra = g beta dT L^3 / (nu a), Pr = nu / a.
+            let (nu, b) = match (f.viscosity, f.expansion) {
+                (Some(m), None) => {
+                    let nu = positive("fluid.viscosity", m)? / rho0;
+                    (nu, ra * nu * (nu / pr) / (gravity * delta_t * length.powi(3)))
+                }
+                (None, Some(b)) => {
+                    let b = positive("fluid.expansion", b)?;
+                    ((gravity * b * delta_t * length.powi(3) * pr / ra).sqrt(), b)
+                }
+                _ => {
+                    return Err(err(
+                        "fluid.viscosity",
+                        String::new(),
+                        "with rayleigh and prandtl give exactly one of viscosity or expansion".into(),
+                    ))
+                }
+            };
+            mu = nu * rho0;
+            beta = b;
+            k = rho0 * cp * nu / pr;
+        }
+        (None, None) => {
+            mu = if flow { required("fluid.viscosity", f.viscosity, "[flow] needs fluid.viscosity (or rayleigh and prandtl)")? } else { f.viscosity.unwrap_or(0.0) };
+            k = if thermal { required("fluid.conductivity", f.conductivity, "[thermal] needs fluid.conductivity (or rayleigh and prandtl)")? } else { 0.0 };
+            beta = match f.expansion {
+                Some(b) => positive("fluid.expansion", b)?,
+                None => 0.0,
+            };
+        }
+        (Some(_), None) | (None, Some(_)) => {
+            return Err(err("fluid.prandtl", String::new(), "rayleigh and prandtl go together".into()));
+        }
+    }
+    let nu = mu / rho0;
+    let alpha = k / (rho0 * cp);
+    let rayleigh = if nu > 0.0 && alpha > 0.0 { gravity * beta * delta_t * length.powi(3) / (nu * alpha) } else { 0.0 };
+    let prandtl = if alpha > 0.0 { nu / alpha } else { 0.0 };
+    let velocity_scale = (gravity * beta * delta_t * length).sqrt();
+
+    let (t_init, t_ref) = match &case.thermal {
+        Some(t) => {
+            if !t.initial_temperature.is_finite() {
+                return Err(err("thermal.initial_temperature", t.initial_temperature.to_string(), "must be finite".into()));
+            }
+            (t.initial_temperature, t.reference_temperature.unwrap_or(t.initial_temperature))
+        }
+        None => (0.0, 0.0),
+    };
+
+    // Flow: sound speed, equation of state, body force.
+    let (mut c0, mut eos, mut body) = (0.0, None, BodyForce::None);
+    if let Some(fl) = &case.flow {
+        let g = Vector::new(0.0, -gravity);
+        let gravity_applied = matches!(fl.buoyancy, Buoyancy::ModifiedEos | Buoyancy::None) && gravity > 0.0;
+        c0 = match fl.sound_speed {
+            Some(c) => positive("flow.sound_speed", c)?,
+            None => {
+                let mut c = 3.0 * velocity_scale;
+                if gravity_applied {
+                    c = c.max(10.0 * (gravity * height).sqrt());
+                }
+                if c <= 0.0 {
+                    return Err(err("flow.sound_speed", String::new(), "no velocity scale to derive it from: give flow.sound_speed".into()));
+                }
+                c
+            }
+        };
+        let pb = fl.background_pressure;
+        if !(0.0..=10.0).contains(&pb) {
+            return Err(err("flow.background_pressure", pb.to_string(), "is a fraction of rho0 c0^2 in [0, 10]".into()));
+        }
+        let pb = pb * rho0 * c0 * c0;
+        match fl.buoyancy {
+            Buoyancy::Boussinesq => {
+                if !thermal || beta <= 0.0 {
+                    return Err(err("flow.buoyancy", "\"boussinesq\"".into(), "needs [thermal] and a thermal expansion coefficient".into()));
+                }
+                if fl.eos_beta.is_some() {
+                    return Err(err("flow.eos_beta", String::new(), "belongs to buoyancy = \"modified_eos\"".into()));
+                }
+                eos = Some(EquationOfState::Linear { rho0, c0, pb });
+                body = BodyForce::Boussinesq { g, beta, t0: t_ref };
+            }
+            Buoyancy::ModifiedEos => {
+                if !thermal {
+                    return Err(err("flow.buoyancy", "\"modified_eos\"".into(), "needs [thermal]".into()));
+                }
+                let b = required("flow.eos_beta", fl.eos_beta, "buoyancy = \"modified_eos\" needs flow.eos_beta (1/K)")?;
+                eos = Some(EquationOfState::Modified { rho0, c0, pb, beta: b, t0: t_ref });
+                body = if gravity > 0.0 { BodyForce::Gravity { g } } else { BodyForce::None };
+            }
+            Buoyancy::None => {
+                eos = Some(EquationOfState::Linear { rho0, c0, pb });
+                body = if gravity > 0.0 { BodyForce::Gravity { g } } else { BodyForce::None };
+            }
+        }
+    }
+
+    let run = &case.run;
+    let t_diff = if alpha > 0.0 { length * length / alpha } else { f64::INFINITY };
+    let end_time = match run.end_time {
+        Some(t) => positive("run.end_time", t)?,
+        None if t_diff.is_finite() => t_diff,
+        None if velocity_scale > 0.0 => 100.0 * length / velocity_scale,
+        None => return Err(err("run.end_time", String::new(), "missing: no time scale to derive a default from".into())),
+    };
+    let output_interval = match run.output_interval {
+        Some(t) => positive("run.output_interval", t)?,
+        None => end_time / 20.0,
+    };
+    let steady_window = match run.steady_window {
+        Some(t) => positive("run.steady_window", t)?,
+        None => (0.02 * t_diff).min(end_time / 10.0),
+    };
+    let steady_tolerance = positive("run.steady_tolerance", run.steady_tolerance)?;
+    let balance_tolerance = positive("run.balance_tolerance", run.balance_tolerance)?;
+
+    Ok(Params {
+        width,
+        height,
+        nx: r.nx,
+        ny,
+        dx,
+        h,
+        support,
+        kernel: r.kernel,
+        wall_layers,
+        walls,
+        rho0,
+        mass: rho0 / n0,
+        n0,
+        mu,
+        k,
+        cp,
+        beta,
+        nu,
+        alpha,
+        length,
+        delta_t,
+        gravity,
+        rayleigh,
+        prandtl,
+        velocity_scale,
+        c0,
+        t_init,
+        t_ref,
+        eos,
+        body,
+        thermal,
+        flow,
+        end_time,
+        max_steps: run.max_steps,
+        output_interval,
+        steady_window,
+        steady_tolerance,
+        balance_tolerance,
+        stop_at_steady: run.stop_at_steady,
+    })
+}
+
+/// n = sum_j W on an infinite square lattice of spacing dx (self included).
+pub fn lattice_number_density<K: Kernel>(k: &K, dx: f64) -> f64 {
+    let m = (k.support() / dx).ceil() as i64;
+    let mut n = 0.0;
+    for i in -m..=m {
+        for j in -m..=m {
+            n += k.w(((i * i + j * j) as f64).sqrt() * dx);
+        }
+    }
+    n
+}

@@ -1,0 +1,363 @@
+//! Structure-of-arrays particle storage: owned particles first, halo copies after them, a global
+//! id on every particle. Fields an effect does not need are absent (`None`), and then have no
+//! halo traffic and no output dataset.
+
+use crate::math::{Vector, DIM};
+
+/// Particle kind: `FLUID`, or `1 + g` for a wall particle of wall group `g`.
+pub type Kind = u8;
+/// The kind of fluid particles.
+pub const FLUID: Kind = 0;
+
+/// A per-particle field, named for halo exchange, migration and output.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Field {
+    /// Global id (unique, fixed for the run).
+    Gid,
+    /// Particle kind.
+    Kind,
+    /// Position r (m).
+    Position,
+    /// Velocity v (m/s); for wall particles the mirrored no-slip velocity of Adami 2012.
+    Velocity,
+    /// Acceleration dv/dt (m/s^2).
+    Acceleration,
+    /// Number density n (1/m^DIM).
+    NumberDensity,
+    /// Pressure p (Pa).
+    Pressure,
+    /// Specific internal energy U (J/kg).
+    Energy,
+    /// dU/dt (W/kg).
+    EnergyRate,
+    /// Temperature T = U/c_p (K).
+    Temperature,
+}
+
+impl Field {
+    /// Dataset name in the output.
+    pub fn name(self) -> &'static str {
+        match self {
+            Field::Gid => "gid",
+            Field::Kind => "kind",
+            Field::Position => "position",
+            Field::Velocity => "velocity",
+            Field::Acceleration => "acceleration",
+            Field::NumberDensity => "number_density",
+            Field::Pressure => "pressure",
+            Field::Energy => "internal_energy",
+            Field::EnergyRate => "internal_energy_rate",
+            Field::Temperature => "temperature",
+        }
+    }
+    /// Units of the field, as written to the output.
+    pub fn units(self) -> &'static str {
+        match self {
+            Field::Gid | Field::Kind => "1",
+            Field::Position => "m",
+            Field::Velocity => "m/s",
+            Field::Acceleration => "m/s^2",
+            Field::NumberDensity => "1/m^d",
+            Field::Pressure => "Pa",
+            Field::Energy => "J/kg",
+            Field::EnergyRate => "W/kg",
+            Field::Temperature => "K",
+        }
+    }
+}
+
+/// One column of per-particle data, with the operations migration and halo exchange need.
+/// Everything is packed as f64 words; integers travel bit-exactly.
+pub trait Column {
+    /// f64 words per particle.
+    fn width(&self) -> usize;
+    /// Append particle `i` to `buf`.
+    fn pack(&self, i: usize, buf: &mut Vec<f64>);
+    /// Append a particle read from `src` (exactly `width()` words).
+    fn push_packed(&mut self, src: &[f64]);
+    /// Overwrite particle `i` from `src`.
+    fn set_packed(&mut self, i: usize, src: &[f64]);
+    /// Keep the particles whose `keep` entry is true, in order; entries past `keep` are dropped.
+    fn retain_mask(&mut self, keep: &[bool]);
+    /// Drop everything from index `n` on.
+    fn truncate(&mut self, n: usize);
+    /// Reorder: new element k is old element `order[k]`.
+    fn permute(&mut self, order: &[usize]);
+}
+
+fn retain_by<T: Copy>(v: &mut Vec<T>, keep: &[bool]) {
+    let mut k = 0;
+    v.retain(|_| {
+        let r = keep.get(k).copied().unwrap_or(false);
+        k += 1;
+        r
+    });
+}
+
+macro_rules! scalar_column {
+    ($t:ty, $to:expr, $from:expr) => {
+        impl Column for Vec<$t> {
+            fn width(&self) -> usize {
+                1
+            }
+            fn pack(&self, i: usize, buf: &mut Vec<f64>) {
+                buf.push($to(self[i]));
+            }
+            fn push_packed(&mut self, src: &[f64]) {
+                self.push($from(src[0]));
+            }
+            fn set_packed(&mut self, i: usize, src: &[f64]) {
+                self[i] = $from(src[0]);
+            }
+            fn retain_mask(&mut self, keep: &[bool]) {
+                retain_by(self, keep)
+            }
+            fn truncate(&mut self, n: usize) {
+                Vec::truncate(self, n)
+            }
+            fn permute(&mut self, order: &[usize]) {
+                *self = order.iter().map(|&k| self[k]).collect();
+            }
+        }
+    };
+}
+
+scalar_column!(f64, |x: f64| x, |x: f64| x);
+scalar_column!(u64, |x: u64| f64::from_bits(x), |x: f64| x.to_bits());
+scalar_column!(u8, |x: u8| x as f64, |x: f64| x as u8);
+
+impl Column for Vec<Vector> {
+    fn width(&self) -> usize {
+        DIM
+    }
+    fn pack(&self, i: usize, buf: &mut Vec<f64>) {
+        buf.extend_from_slice(self[i].as_slice());
+    }
+    fn push_packed(&mut self, src: &[f64]) {
+        self.push(Vector::from_column_slice(&src[..DIM]));
+    }
+    fn set_packed(&mut self, i: usize, src: &[f64]) {
+        self[i] = Vector::from_column_slice(&src[..DIM]);
+    }
+    fn retain_mask(&mut self, keep: &[bool]) {
+        retain_by(self, keep)
+    }
+    fn truncate(&mut self, n: usize) {
+        Vec::truncate(self, n)
+    }
+    fn permute(&mut self, order: &[usize]) {
+        *self = order.iter().map(|&k| self[k]).collect();
+    }
+}
+
+/// All particles a rank holds: `n_owned` owned ones, then halo copies.
+#[derive(Debug, Clone, Default)]
+pub struct Particles {
+    /// Number of owned particles (indices `0..n_owned`); the rest are halo copies.
+    pub n_owned: usize,
+    /// Global id.
+    pub gid: Vec<u64>,
+    /// Kind: `FLUID` or a wall group.
+    pub kind: Vec<Kind>,
+    /// Position (m).
+    pub pos: Vec<Vector>,
+    /// Velocity (m/s).
+    pub vel: Vec<Vector>,
+    /// Acceleration (m/s^2), present when the momentum equation is solved.
+    pub acc: Option<Vec<Vector>>,
+    /// Number density (1/m^d).
+    pub n: Vec<f64>,
+    /// Pressure (Pa), present when the momentum equation is solved.
+    pub p: Option<Vec<f64>>,
+    /// Specific internal energy (J/kg), present when heat is transported.
+    pub energy: Option<Vec<f64>>,
+    /// dU/dt (W/kg), present when heat is transported.
+    pub energy_rate: Option<Vec<f64>>,
+    /// Temperature (K), present when heat is transported.
+    pub temp: Option<Vec<f64>>,
+}
+
+impl Particles {
+    /// Empty storage with the optional fields switched on as asked.
+    pub fn new(momentum: bool, thermal: bool) -> Self {
+        Self {
+            acc: momentum.then(Vec::new),
+            p: momentum.then(Vec::new),
+            energy: thermal.then(Vec::new),
+            energy_rate: thermal.then(Vec::new),
+            temp: thermal.then(Vec::new),
+            ..Default::default()
+        }
+    }
+
+    /// Owned plus halo.
+    pub fn len(&self) -> usize {
+        self.gid.len()
+    }
+
+    /// True when no particle is held.
+    pub fn is_empty(&self) -> bool {
+        self.gid.is_empty()
+    }
+
+    /// The fields present, in a fixed order.
+    pub fn fields(&self) -> Vec<Field> {
+        let mut f = vec![Field::Gid, Field::Kind, Field::Position, Field::Velocity];
+        if self.acc.is_some() {
+            f.push(Field::Acceleration);
+        }
+        f.push(Field::NumberDensity);
+        if self.p.is_some() {
+            f.push(Field::Pressure);
+        }
+        if self.energy.is_some() {
+            f.extend([Field::Energy, Field::EnergyRate, Field::Temperature]);
+        }
+        f
+    }
+
+    /// A present field as a column.
+    pub fn column(&self, f: Field) -> Option<&dyn Column> {
+        Some(match f {
+            Field::Gid => &self.gid,
+            Field::Kind => &self.kind,
+            Field::Position => &self.pos,
+            Field::Velocity => &self.vel,
+            Field::Acceleration => self.acc.as_ref()?,
+            Field::NumberDensity => &self.n,
+            Field::Pressure => self.p.as_ref()?,
+            Field::Energy => self.energy.as_ref()?,
+            Field::EnergyRate => self.energy_rate.as_ref()?,
+            Field::Temperature => self.temp.as_ref()?,
+        })
+    }
+
+    /// A present field as a mutable column.
+    pub fn column_mut(&mut self, f: Field) -> Option<&mut dyn Column> {
+        Some(match f {
+            Field::Gid => &mut self.gid,
+            Field::Kind => &mut self.kind,
+            Field::Position => &mut self.pos,
+            Field::Velocity => &mut self.vel,
+            Field::Acceleration => self.acc.as_mut()?,
+            Field::NumberDensity => &mut self.n,
+            Field::Pressure => self.p.as_mut()?,
+            Field::Energy => self.energy.as_mut()?,
+            Field::EnergyRate => self.energy_rate.as_mut()?,
+            Field::Temperature => self.temp.as_mut()?,
+        })
+    }
+
+    /// f64 words per particle for `fields`.
+    pub fn width(&self, fields: &[Field]) -> usize {
+        fields.iter().filter_map(|&f| self.column(f)).map(|c| c.width()).sum()
+    }
+
+    /// Append particle `i`'s `fields` to `buf`.
+    pub fn pack(&self, i: usize, fields: &[Field], buf: &mut Vec<f64>) {
+        for &f in fields {
+            if let Some(c) = self.column(f) {
+                c.pack(i, buf);
+            }
+        }
+    }
+
+    /// Append particles packed with all `fields()` (as `pack` wrote them).
+    pub fn push_packed(&mut self, buf: &[f64]) {
+        let fields = self.fields();
+        let w = self.width(&fields);
+        for rec in buf.chunks_exact(w) {
+            let mut o = 0;
+            for &f in &fields {
+                let c = self.column_mut(f).expect("field listed by fields()");
+                let cw = c.width();
+                c.push_packed(&rec[o..o + cw]);
+                o += cw;
+            }
+        }
+    }
+
+    /// Overwrite `fields` of particles `first..` from `buf`.
+    pub fn set_packed(&mut self, first: usize, fields: &[Field], buf: &[f64]) {
+        let w = self.width(fields);
+        for (k, rec) in buf.chunks_exact(w).enumerate() {
+            let mut o = 0;
+            for &f in fields {
+                if let Some(c) = self.column_mut(f) {
+                    let cw = c.width();
+                    c.set_packed(first + k, &rec[o..o + cw]);
+                    o += cw;
+                }
+            }
+        }
+    }
+
+    /// Drop the halo copies.
+    pub fn drop_halo(&mut self) {
+        let n = self.n_owned;
+        for f in self.fields() {
+            self.column_mut(f).expect("present").truncate(n);
+        }
+    }
+
+    /// Keep only the owned particles marked in `keep` (halo must have been dropped).
+    pub fn retain_owned(&mut self, keep: &[bool]) {
+        for f in self.fields() {
+            self.column_mut(f).expect("present").retain_mask(keep);
+        }
+        self.n_owned = self.len();
+    }
+
+    /// Reorder all particles (owned and halo alike): new k is old `order[k]`.
+    pub fn permute(&mut self, order: &[usize]) {
+        for f in self.fields() {
+            self.column_mut(f).expect("present").permute(order);
+        }
+    }
+
+    /// Append one particle with the given base state; the derived fields start at zero.
+    pub fn push(&mut self, gid: u64, kind: Kind, pos: Vector, vel: Vector, energy: f64, temp: f64) {
+        self.gid.push(gid);
+        self.kind.push(kind);
+        self.pos.push(pos);
+        self.vel.push(vel);
+        self.n.push(0.0);
+        if let Some(a) = &mut self.acc {
+            a.push(Vector::zeros());
+        }
+        if let Some(p) = &mut self.p {
+            p.push(0.0);
+        }
+        if let Some(u) = &mut self.energy {
+            u.push(energy);
+        }
+        if let Some(r) = &mut self.energy_rate {
+            r.push(0.0);
+        }
+        if let Some(t) = &mut self.temp {
+            t.push(temp);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pack_round_trip_is_bit_exact() {
+        let mut a = Particles::new(true, true);
+        a.push(u64::MAX - 3, 2, Vector::new(0.1, -2.5), Vector::new(1e-300, 3.0), 7.0, 0.25);
+        a.n_owned = 1;
+        let fields = a.fields();
+        let mut buf = Vec::new();
+        a.pack(0, &fields, &mut buf);
+        let mut b = Particles::new(true, true);
+        b.push_packed(&buf);
+        assert_eq!(b.gid, a.gid);
+        assert_eq!(b.kind, a.kind);
+        assert_eq!(b.pos, a.pos);
+        assert_eq!(b.vel, a.vel);
+        assert_eq!(b.temp, a.temp);
+    }
+}

@@ -1,0 +1,240 @@
+//! The case turned into a pipeline of stages. A stage declares which halo fields it reads and
+//! which fields it writes; the pipeline refreshes exactly the stale halo fields the next stage
+//! reads. An effect the case does not name has no stage.
+
+use crate::exact_sum::ExactSum;
+use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
+use crate::neighbours::Neighbours;
+use crate::params::Params;
+use crate::particles::{Field, Particles, FLUID};
+use crate::physics::{self, BodyForce, EquationOfState};
+use crate::domain::Domain;
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+/// Per-step results a stage reports besides particle fields.
+#[derive(Debug, Clone)]
+pub struct StepReport {
+    /// Heat flow rate from each wall group into the fluid (W per unit depth).
+    pub wall_heat: Vec<ExactSum>,
+}
+
+/// One step of the physics.
+pub trait Stage {
+    /// Name shown in profiles.
+    fn name(&self) -> &'static str;
+    /// Fields of neighbours (halo copies included) this stage reads.
+    fn reads(&self) -> &'static [Field];
+    /// Fields this stage writes on owned particles.
+    fn writes(&self) -> &'static [Field];
+    /// Run on the owned particles.
+    fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport);
+}
+
+struct Density<K>(K);
+impl<K: Kernel> Stage for Density<K> {
+    fn name(&self) -> &'static str {
+        "number_density"
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::NumberDensity]
+    }
+    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
+        physics::density::summation_number_density(&self.0, p, nb);
+    }
+}
+
+struct Eos {
+    eos: EquationOfState,
+    mass: f64,
+}
+impl Stage for Eos {
+    fn name(&self) -> &'static str {
+        "equation_of_state"
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Pressure]
+    }
+    fn run(&self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
+        let pr = p.p.as_mut().expect("pressure field");
+        for i in 0..p.n_owned {
+            if p.kind[i] == FLUID {
+                let t = p.temp.as_ref().map_or(0.0, |t| t[i]);
+                pr[i] = self.eos.pressure(self.mass * p.n[i], t);
+            }
+        }
+    }
+}
+
+struct Walls<K> {
+    kernel: K,
+    prm: Params,
+}
+impl<K: Kernel> Stage for Walls<K> {
+    fn name(&self) -> &'static str {
+        "adami2012_walls"
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[Field::NumberDensity, Field::Pressure, Field::Temperature, Field::Velocity]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::NumberDensity, Field::Pressure, Field::Temperature, Field::Velocity]
+    }
+    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
+        let prm = &self.prm;
+        physics::adami2012_walls::wall_state(&self.kernel, p, nb, prm.eos.as_ref(), &prm.body, &prm.walls, prm.mass, prm.n0);
+    }
+}
+
+struct Pressure<K> {
+    kernel: K,
+    mass: f64,
+}
+impl<K: Kernel> Stage for Pressure<K> {
+    fn name(&self) -> &'static str {
+        "pressure_force"
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[Field::NumberDensity, Field::Pressure]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Acceleration]
+    }
+    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
+        physics::momentum::pressure_force(&self.kernel, p, nb, self.mass);
+    }
+}
+
+struct Viscous<K> {
+    kernel: K,
+    mass: f64,
+    mu: f64,
+}
+impl<K: Kernel> Stage for Viscous<K> {
+    fn name(&self) -> &'static str {
+        "viscous_force"
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[Field::NumberDensity, Field::Velocity]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Acceleration]
+    }
+    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
+        physics::momentum::viscous_force(&self.kernel, p, nb, self.mass, self.mu);
+    }
+}
+
+struct Body(BodyForce);
+impl Stage for Body {
+    fn name(&self) -> &'static str {
+        match self.0 {
+            BodyForce::Boussinesq { .. } => "boussinesq_buoyancy",
+            _ => "gravity",
+        }
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Acceleration]
+    }
+    fn run(&self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
+        physics::momentum::body_force(p, &self.0);
+    }
+}
+
+struct Conduction<K> {
+    kernel: K,
+    prm: Params,
+}
+impl<K: Kernel> Stage for Conduction<K> {
+    fn name(&self) -> &'static str {
+        "heat_conduction"
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[Field::NumberDensity, Field::Temperature]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::EnergyRate]
+    }
+    fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport) {
+        let prm = &self.prm;
+        physics::cleary1999_conduction::heat_conduction(&self.kernel, p, nb, prm.mass, prm.k, &prm.walls, &mut report.wall_heat);
+    }
+}
+
+/// The stages of a case, with their accumulated wall time.
+pub struct Pipeline {
+    stages: Vec<Box<dyn Stage>>,
+    /// Wall time spent in each stage, in stage order.
+    pub timers: Vec<Duration>,
+}
+
+impl Pipeline {
+    /// The pipeline the case calls for.
+    pub fn new(prm: &Params) -> Self {
+        let stages = match prm.kernel {
+            KernelKind::WendlandC2 => build(WendlandC2::new(prm.h), prm),
+            KernelKind::CubicSpline => build(CubicSpline::new(prm.h), prm),
+        };
+        let timers = vec![Duration::ZERO; stages.len()];
+        Self { stages, timers }
+    }
+
+    /// Stage names, in order.
+    pub fn names(&self) -> Vec<&'static str> {
+        self.stages.iter().map(|s| s.name()).collect()
+    }
+
+    /// Run every stage once, refreshing stale halo fields before the stage that reads them.
+    pub fn run(&mut self, p: &mut Particles, nb: &Neighbours, domain: &mut dyn Domain, report: &mut StepReport) -> Duration {
+        let mut stale: BTreeSet<Field> = BTreeSet::new();
+        let mut halo_time = Duration::ZERO;
+        for (s, timer) in self.stages.iter().zip(self.timers.iter_mut()) {
+            let need: Vec<Field> = s.reads().iter().copied().filter(|f| stale.contains(f)).collect();
+            if !need.is_empty() {
+                let t = Instant::now();
+                domain.refresh_halo(p, &need);
+                halo_time += t.elapsed();
+                need.iter().for_each(|f| {
+                    stale.remove(f);
+                });
+            }
+            let t = Instant::now();
+            s.run(p, nb, report);
+            *timer += t.elapsed();
+            stale.extend(s.writes().iter().copied());
+        }
+        halo_time
+    }
+}
+
+fn build<K: Kernel>(kernel: K, prm: &Params) -> Vec<Box<dyn Stage>> {
+    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density(kernel))];
+    if let Some(eos) = prm.eos {
+        s.push(Box::new(Eos { eos, mass: prm.mass }));
+    }
+    if !prm.walls.is_empty() {
+        s.push(Box::new(Walls { kernel, prm: prm.clone() }));
+    }
+    if prm.flow {
+        s.push(Box::new(Pressure { kernel, mass: prm.mass }));
+        if prm.mu > 0.0 {
+            s.push(Box::new(Viscous { kernel, mass: prm.mass, mu: prm.mu }));
+        }
+        if prm.body != BodyForce::None {
+            s.push(Box::new(Body(prm.body)));
+        }
+    }
+    if prm.thermal {
+        s.push(Box::new(Conduction { kernel, prm: prm.clone() }));
+    }
+    s
+}

@@ -1,0 +1,247 @@
+//! Kick-drift-kick time integration (velocity Verlet, as in Adami et al. 2012) around the
+//! pipeline, the global time-step limit, and the wall-heat and kinetic-energy diagnostics
+//! behind the steady-state test and the Nusselt numbers.
+
+use crate::domain::Domain;
+use crate::exact_sum::ExactSum;
+use crate::neighbours::Neighbours;
+use crate::params::Params;
+use crate::particles::{Particles, FLUID};
+use crate::physics::timestep;
+use crate::pipeline::{Pipeline, StepReport};
+use std::time::{Duration, Instant};
+
+/// Window-averaged observables.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct WindowAverage {
+    /// Window end time (s).
+    pub time: f64,
+    /// Nu of the hot wall (heat in).
+    pub nu_hot: f64,
+    /// Nu of the cold wall (heat out).
+    pub nu_cold: f64,
+    /// Kinetic energy per unit depth (J/m^(3-d)).
+    pub kinetic_energy: f64,
+}
+
+/// The simulation state on one rank.
+pub struct Solver<D: Domain> {
+    /// Parameters.
+    pub prm: Params,
+    /// Particles of this rank.
+    pub p: Particles,
+    /// The decomposition.
+    pub domain: D,
+    /// The physics.
+    pub pipeline: Pipeline,
+    nb: Neighbours,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Next time step (s).
+    pub dt: f64,
+    report: StepReport,
+    /// Integrals over the current window: wall heat (per group) dt, kinetic energy dt.
+    window_heat: Vec<ExactSum>,
+    window_ke: ExactSum,
+    window_start: f64,
+    /// Completed windows.
+    pub windows: Vec<WindowAverage>,
+    /// Time in halo exchange, neighbour search and integration.
+    pub t_exchange: Duration,
+    /// Time in neighbour search.
+    pub t_neighbours: Duration,
+    /// Time in the kicks and drift.
+    pub t_integrate: Duration,
+    /// Halo words sent, summed over steps (this rank).
+    pub halo_words: u64,
+}
+
+impl<D: Domain> Solver<D> {
+    /// Set up from this rank's particles, computing the initial rates and time step.
+    pub fn new(prm: Params, p: Particles, domain: D) -> anyhow::Result<Self> {
+        let pipeline = Pipeline::new(&prm);
+        let groups = prm.walls.len();
+        let heat_scale = (prm.k * prm.delta_t.max(1e-300)).max(1e-300);
+        let ke_scale = (prm.rho0 * prm.width * prm.height * prm.velocity_scale.powi(2)).max(1e-300);
+        let mut s = Self {
+            window_heat: vec![ExactSum::new(heat_scale); groups],
+            window_ke: ExactSum::new(ke_scale),
+            report: StepReport { wall_heat: vec![ExactSum::new(heat_scale); groups] },
+            prm,
+            p,
+            domain,
+            pipeline,
+            nb: Neighbours::default(),
+            time: 0.0,
+            step: 0,
+            dt: 0.0,
+            window_start: 0.0,
+            windows: Vec::new(),
+            t_exchange: Duration::ZERO,
+            t_neighbours: Duration::ZERO,
+            t_integrate: Duration::ZERO,
+            halo_words: 0,
+        };
+        s.compute_rates()?;
+        s.dt = s.time_step();
+        Ok(s)
+    }
+
+    /// Exchange, neighbour search and every stage: accelerations and heating at the current
+    /// positions.
+    fn compute_rates(&mut self) -> anyhow::Result<()> {
+        let t = Instant::now();
+        self.domain.exchange(&mut self.p)?;
+        self.t_exchange += t.elapsed();
+        let t = Instant::now();
+        self.nb = Neighbours::build(&self.p.pos, &self.p.gid, self.p.n_owned, self.prm.support, self.prm.origin());
+        self.t_neighbours += t.elapsed();
+        let n = self.p.n_owned;
+        if let Some(a) = &mut self.p.acc {
+            a[..n].iter_mut().for_each(|a| *a = crate::math::Vector::zeros());
+        }
+        if let Some(r) = &mut self.p.energy_rate {
+            r[..n].iter_mut().for_each(|r| *r = 0.0);
+        }
+        self.report.wall_heat.iter_mut().for_each(|s| s.clear());
+        self.t_exchange += self.pipeline.run(&mut self.p, &self.nb, &mut self.domain, &mut self.report);
+        self.halo_words += self.domain.halo_words();
+        Ok(())
+    }
+
+    /// The global time step from the four limits.
+    fn time_step(&self) -> f64 {
+        let (v, a) = timestep::local_maxima(&self.p);
+        let (v, a) = (self.domain.max(v), self.domain.max(a));
+        let c0 = if self.prm.flow { self.prm.c0 } else { 0.0 };
+        let nu = if self.prm.flow { self.prm.nu } else { 0.0 };
+        let alpha = if self.prm.thermal { self.prm.alpha } else { 0.0 };
+        timestep::limits(self.prm.h, c0, nu, alpha, v, a).into_iter().fold(f64::INFINITY, f64::min)
+    }
+
+    /// Half kick of velocity and internal energy of the owned fluid, T = U/c_p (eq. 15).
+    fn kick(&mut self, half_dt: f64) {
+        let p = &mut self.p;
+        for i in 0..p.n_owned {
+            if p.kind[i] != FLUID {
+                continue;
+            }
+            if let Some(a) = &p.acc {
+                p.vel[i] += a[i] * half_dt;
+            }
+            if let (Some(u), Some(r), Some(t)) = (&mut p.energy, &p.energy_rate, &mut p.temp) {
+                u[i] += r[i] * half_dt;
+                t[i] = u[i] / self.prm.cp;
+            }
+        }
+    }
+
+    /// One kick-drift-kick step.
+    pub fn advance(&mut self) -> anyhow::Result<()> {
+        let dt = self.dt;
+        let t = Instant::now();
+        self.kick(0.5 * dt);
+        if self.prm.flow {
+            let p = &mut self.p;
+            for i in 0..p.n_owned {
+                if p.kind[i] == FLUID {
+                    let v = p.vel[i];
+                    p.pos[i] += v * dt;
+                }
+            }
+        }
+        self.t_integrate += t.elapsed();
+        self.compute_rates()?;
+        let t = Instant::now();
+        self.kick(0.5 * dt);
+        self.t_integrate += t.elapsed();
+        self.time += dt;
+        self.step += 1;
+        self.accumulate(dt);
+        self.dt = self.time_step();
+        Ok(())
+    }
+
+    fn accumulate(&mut self, dt: f64) {
+        for (w, s) in self.window_heat.iter_mut().zip(&self.report.wall_heat) {
+            w.add(s.value() * dt);
+        }
+        let p = &self.p;
+        for i in 0..p.n_owned {
+            if p.kind[i] == FLUID {
+                self.window_ke.add(0.5 * self.prm.mass * p.vel[i].norm_squared() * dt);
+            }
+        }
+        if self.time - self.window_start >= self.prm.steady_window {
+            self.close_window();
+        }
+    }
+
+    /// Reduce the window integrals over all ranks and record their averages.
+    fn close_window(&mut self) {
+        let mut sums: Vec<ExactSum> = self.window_heat.clone();
+        sums.push(self.window_ke);
+        self.domain.sum_exact(&mut sums);
+        let span = self.time - self.window_start;
+        let heat: Vec<f64> = sums[..self.window_heat.len()].iter().map(|s| s.value() / span).collect();
+        let (nu_hot, nu_cold) = self.nusselt(&heat);
+        self.windows.push(WindowAverage {
+            time: self.time,
+            nu_hot,
+            nu_cold,
+            kinetic_energy: sums.last().expect("ke").value() / span,
+        });
+        self.window_heat.iter_mut().for_each(|s| s.clear());
+        self.window_ke.clear();
+        self.window_start = self.time;
+    }
+
+    /// Nu = L/(H k dT) x heat flow through the hottest (in) and coldest (out) isothermal walls.
+    fn nusselt(&self, heat: &[f64]) -> (f64, f64) {
+        let walls = &self.prm.walls;
+        let iso: Vec<usize> = (0..walls.len()).filter(|&g| walls[g].temperature.is_some()).collect();
+        if iso.len() < 2 || self.prm.delta_t <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let t = |g: usize| walls[g].temperature.expect("isothermal");
+        let hot = *iso.iter().max_by(|&&a, &&b| t(a).total_cmp(&t(b))).expect("two walls");
+        let cold = *iso.iter().min_by(|&&a, &&b| t(a).total_cmp(&t(b))).expect("two walls");
+        let span = |g: usize| if matches!(walls[g].side, "left" | "right") { self.prm.height } else { self.prm.width };
+        let scale = |g: usize| self.prm.length / (span(g) * self.prm.k * self.prm.delta_t);
+        (heat[hot] * scale(hot), -heat[cold] * scale(cold))
+    }
+
+    /// Steady when the last two windows' Nu and kinetic energy changed by less than the
+    /// tolerance relative to their size, and hot and cold Nu agree within the balance tolerance.
+    pub fn is_steady(&self) -> bool {
+        let w = &self.windows;
+        if w.len() < 3 {
+            return false;
+        }
+        let tol = self.prm.steady_tolerance;
+        let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(b.abs()).max(1e-300);
+        let changes_small = (w.len() - 2..w.len()).all(|k| {
+            rel(w[k].nu_hot, w[k - 1].nu_hot) < tol
+                && rel(w[k].nu_cold, w[k - 1].nu_cold) < tol
+                && (!self.prm.flow || rel(w[k].kinetic_energy, w[k - 1].kinetic_energy) < tol)
+        });
+        let last = w[w.len() - 1];
+        let balanced = rel(last.nu_hot, last.nu_cold) < self.prm.balance_tolerance;
+        changes_small && balanced
+    }
+
+    /// Total thermal energy sum m U over owned fluid (J per unit depth), this rank.
+    pub fn local_thermal_energy(&self) -> f64 {
+        let p = &self.p;
+        let u = p.energy.as_ref().expect("energy field");
+        (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).map(|i| self.prm.mass * u[i]).sum()
+    }
+
+    /// Total momentum sum m v over owned fluid, this rank.
+    pub fn local_momentum(&self) -> crate::math::Vector {
+        let p = &self.p;
+        (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).map(|i| p.vel[i] * self.prm.mass).sum()
+    }
+}
