@@ -3,7 +3,6 @@
 
 use crate::benchmark::{centre_line_maxima, reference_for, CentreLineMaxima, Reference};
 use crate::domain::{Domain, MpiDomain};
-use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
 use crate::math::{Vector, DIM};
 use crate::output::SnapshotWriter;
 use crate::params::Params;
@@ -178,10 +177,7 @@ fn fluid_maxima(prm: &Params, gathered: &[f64]) -> CentreLineMaxima {
     recs.sort_by_key(|r| r[0].to_bits());
     let pos: Vec<Vector> = recs.iter().map(|r| Vector::from_column_slice(&r[1..1 + DIM])).collect();
     let vel: Vec<Vector> = recs.iter().map(|r| Vector::from_column_slice(&r[1 + DIM..1 + 2 * DIM])).collect();
-    match prm.kernel {
-        KernelKind::WendlandC2 => centre_line_maxima(&WendlandC2::new(prm.h), &pos, &vel, prm.width, prm.height, 400),
-        KernelKind::CubicSpline => centre_line_maxima(&CubicSpline::new(prm.h), &pos, &vel, prm.width, prm.height, 400),
-    }
+    crate::with_kernel!(prm.kernel, prm.h, k => centre_line_maxima(&k, &pos, &vel, prm.width, prm.height, 400))
 }
 
 fn write_json(path: &Path, s: &Summary) -> Result<()> {

@@ -32,6 +32,24 @@ pub enum KernelKind {
     CubicSpline,
 }
 
+/// Evaluate `$body` with `$k` bound to the kernel of kind `$kind` and smoothing length `$h`
+/// (static dispatch: `$body` is monomorphised per kernel).
+#[macro_export]
+macro_rules! with_kernel {
+    ($kind:expr, $h:expr, $k:ident => $body:expr) => {
+        match $kind {
+            $crate::kernel::KernelKind::WendlandC2 => {
+                let $k = <$crate::kernel::WendlandC2 as $crate::kernel::Kernel>::new($h);
+                $body
+            }
+            $crate::kernel::KernelKind::CubicSpline => {
+                let $k = <$crate::kernel::CubicSpline as $crate::kernel::Kernel>::new($h);
+                $body
+            }
+        }
+    };
+}
+
 /// Wendland C2: W = sigma/h^d (1 - q/2)^4 (2q + 1), q = r/h < 2;
 /// sigma = 7/(4 pi) in 2-D, 21/(16 pi) in 3-D (Dehnen & Aly 2012, Table 1 rescaled to support 2h).
 #[derive(Debug, Clone, Copy)]

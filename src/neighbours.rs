@@ -4,13 +4,18 @@
 //! neighbourhood lists the same neighbours in the same order, and sums are bitwise identical for
 //! any number of ranks.
 
+use crate::kernel::Kernel;
 use crate::math::{Vector, DIM};
 
-/// Neighbour lists of the owned particles, in compressed-row form.
+/// Neighbour lists of the owned particles, in compressed-row form, with the kernel value
+/// W(r_ij) and F_ij = (dW/dr)/r_ij of every pair (grad_i W_ij = F_ij r_ij), computed once per
+/// step since positions are fixed between drifts.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbours {
     start: Vec<usize>,
     list: Vec<u32>,
+    w: Vec<f64>,
+    f: Vec<f64>,
 }
 
 impl Neighbours {
@@ -20,14 +25,22 @@ impl Neighbours {
         &self.list[self.start[i]..self.start[i + 1]]
     }
 
+    /// Pair entries of owned particle `i`: (neighbour index, W_ij, F_ij); F is 0 for the self pair.
+    #[inline]
+    pub fn pairs_of(&self, i: usize) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
+        let r = self.start[i]..self.start[i + 1];
+        self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r]).map(|((&j, &w), &f)| (j as usize, w, f))
+    }
+
     /// Number of listed pairs (self pairs included).
     pub fn pairs(&self) -> usize {
         self.list.len()
     }
 
-    /// Lists for the first `n_owned` of `pos`, candidates from all of `pos`, cutoff `radius`;
-    /// `origin` fixes the global cell grid (cells of edge `radius`).
-    pub fn build(pos: &[Vector], gid: &[u64], n_owned: usize, radius: f64, origin: Vector) -> Self {
+    /// Lists for the first `n_owned` of `pos`, candidates from all of `pos` within the kernel
+    /// support; `origin` fixes the global cell grid (cells of edge the support radius).
+    pub fn build<K: Kernel>(kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) -> Self {
+        let radius = kernel.support();
         let cell_of = |x: &Vector| -> [i64; DIM] {
             std::array::from_fn(|d| ((x[d] - origin[d]) / radius).floor() as i64)
         };
@@ -40,7 +53,7 @@ impl Neighbours {
             }
         }
         if pos.is_empty() {
-            return Self { start: vec![0; n_owned + 1], list: Vec::new() };
+            return Self { start: vec![0; n_owned + 1], ..Default::default() };
         }
         let extent: [usize; DIM] = std::array::from_fn(|d| (hi[d] - lo[d] + 1) as usize);
         let linear = |c: &[i64; DIM]| -> usize {
@@ -74,6 +87,8 @@ impl Neighbours {
         let r2 = radius * radius;
         let mut start = Vec::with_capacity(n_owned + 1);
         let mut list = Vec::with_capacity(n_owned * 32);
+        let mut w = Vec::with_capacity(n_owned * 32);
+        let mut f = Vec::with_capacity(n_owned * 32);
         start.push(0);
         for i in 0..n_owned {
             let ci = cells[i];
@@ -84,14 +99,18 @@ impl Neighbours {
                 }
                 let l = linear(&c);
                 for &j in &sorted[cell_start[l]..cell_start[l + 1]] {
-                    if (pos[i] - pos[j as usize]).norm_squared() < r2 {
+                    let d2 = (pos[i] - pos[j as usize]).norm_squared();
+                    if d2 < r2 {
+                        let d = d2.sqrt();
                         list.push(j);
+                        w.push(kernel.w(d));
+                        f.push(if d > 0.0 { kernel.dw_dr(d) / d } else { 0.0 });
                     }
                 }
             }
             start.push(list.len());
         }
-        Self { start, list }
+        Self { start, list, w, f }
     }
 }
 
@@ -115,6 +134,7 @@ fn stencil() -> Vec<[i64; DIM]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernel::WendlandC2;
 
     #[test]
     fn cell_list_equals_brute_force() {
@@ -127,9 +147,10 @@ mod tests {
             pos.push(Vector::new(0.1 * i + 0.03 * jitter, 0.1 * j - 0.02 * jitter));
             gid.push(1000 - k);
         }
-        let radius = 0.26;
+        let kernel = WendlandC2::new(0.13);
+        let radius = kernel.support();
         let n_owned = 700;
-        let nb = Neighbours::build(&pos, &gid, n_owned, radius, Vector::new(-1.0, -1.0));
+        let nb = Neighbours::build(&kernel, &pos, &gid, n_owned, Vector::new(-1.0, -1.0));
         for i in 0..n_owned {
             let mut got: Vec<u32> = nb.of(i).to_vec();
             let mut want: Vec<u32> = (0..pos.len() as u32)
@@ -145,11 +166,12 @@ mod tests {
     fn order_does_not_depend_on_storage_order() {
         let pos: Vec<Vector> = (0..400).map(|k| Vector::new((k % 20) as f64 * 0.1, (k / 20) as f64 * 0.1)).collect();
         let gid: Vec<u64> = (0..400).collect();
-        let a = Neighbours::build(&pos, &gid, 400, 0.25, Vector::zeros());
+        let k = WendlandC2::new(0.125);
+        let a = Neighbours::build(&k, &pos, &gid, 400, Vector::zeros());
         let perm: Vec<usize> = (0..400).rev().collect();
         let pos_r: Vec<Vector> = perm.iter().map(|&k| pos[k]).collect();
         let gid_r: Vec<u64> = perm.iter().map(|&k| gid[k]).collect();
-        let b = Neighbours::build(&pos_r, &gid_r, 400, 0.25, Vector::zeros());
+        let b = Neighbours::build(&k, &pos_r, &gid_r, 400, Vector::zeros());
         for i in 0..400 {
             let ga: Vec<u64> = a.of(i).iter().map(|&j| gid[j as usize]).collect();
             let gb: Vec<u64> = b.of(399 - i).iter().map(|&j| gid_r[j as usize]).collect();

@@ -2,7 +2,7 @@
 //! (physical and dimensionless), sound speed, particle mass and the time-step limits.
 
 use crate::case::{Buoyancy, Case, CaseError, WallThermal};
-use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
+use crate::kernel::{Kernel, KernelKind};
 use crate::math::Vector;
 use crate::physics::{BodyForce, EquationOfState};
 use serde::Serialize;
@@ -17,6 +17,18 @@ pub struct WallGroup {
     pub side: &'static str,
     /// Fixed temperature of an isothermal wall (K); `None` for adiabatic walls.
     pub temperature: Option<f64>,
+    /// Unit normal of the wall surface, pointing into the fluid.
+    pub normal: Vector,
+    /// Offset: the signed distance from the surface is `normal . r - offset` (m).
+    pub offset: f64,
+}
+
+impl WallGroup {
+    /// Signed distance of `r` from the wall surface, positive on the fluid side (m).
+    #[inline]
+    pub fn distance(&self, r: &Vector) -> f64 {
+        self.normal.dot(r) - self.offset
+    }
 }
 
 /// Everything the solver needs, derived once from the case.
@@ -48,6 +60,9 @@ pub struct Params {
     pub mass: f64,
     /// Number density of the full lattice (1/m^d).
     pub n0: f64,
+    /// Scale of the Laplacian sums (viscosity, conduction) that makes them exact for a
+    /// quadratic field on the initial lattice: 1 / (-sum_j V_j x_j^2 F_j r_j^2/(r_j^2 + eta^2)).
+    pub laplacian_scale: f64,
     /// Dynamic viscosity (Pa s), with flow.
     pub mu: f64,
     /// Thermal conductivity (W/(m K)), with heat.
@@ -190,11 +205,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         return Err(err("resolution.h_factor", h_factor.to_string(), "must lie in [0.8, 3] (h/dx)".into()));
     }
     let h = h_factor * dx;
-    let support_factor = match r.kernel {
-        KernelKind::WendlandC2 => WendlandC2::support_factor(),
-        KernelKind::CubicSpline => CubicSpline::support_factor(),
-    };
-    let support = support_factor * h;
+    let support = crate::with_kernel!(r.kernel, h, k => k.support());
     let min_layers = (support / dx).ceil() as usize;
     let wall_layers = r.wall_layers.unwrap_or(min_layers);
     if wall_layers < min_layers {
@@ -204,10 +215,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
             format!("needs at least {min_layers} layers to fill the kernel support"),
         ));
     }
-    let n0 = match r.kernel {
-        KernelKind::WendlandC2 => lattice_number_density(&WendlandC2::new(h), dx),
-        KernelKind::CubicSpline => lattice_number_density(&CubicSpline::new(h), dx),
-    };
+    let (n0, laplacian_scale) = crate::with_kernel!(r.kernel, h, k => lattice_moments(&k, dx));
 
     let thermal = case.thermal.is_some();
     let flow = case.flow.is_some();
@@ -240,7 +248,13 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         if temperature.is_some() && !thermal {
             return Err(err(&key, String::new(), "an isothermal wall needs a [thermal] section".into()));
         }
-        walls.push(WallGroup { side, temperature });
+        let (normal, offset) = match *side {
+            "left" => (Vector::new(1.0, 0.0), 0.0),
+            "right" => (Vector::new(-1.0, 0.0), -width),
+            "bottom" => (Vector::new(0.0, 1.0), 0.0),
+            _ => (Vector::new(0.0, -1.0), -height),
+        };
+        walls.push(WallGroup { side, temperature, normal, offset });
     }
     let wall_t: Vec<f64> = walls.iter().filter_map(|w| w.temperature).collect();
     let delta_t = if wall_t.len() >= 2 {
@@ -408,6 +422,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         rho0,
         mass: rho0 / n0,
         n0,
+        laplacian_scale,
         mu,
         k,
         cp,
@@ -437,14 +452,24 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     })
 }
 
-/// n = sum_j W on an infinite square lattice of spacing dx (self included).
-pub fn lattice_number_density<K: Kernel>(k: &K, dx: f64) -> f64 {
+/// On an infinite square lattice of spacing dx: the number density n0 = sum_j W (self
+/// included), and the Laplacian scale 1/(-M) with M = sum_j (1/n0) x_j^2 F_j r_j^2/(r_j^2 + eta^2),
+/// F = (dW/dr)/r. In the continuum M = -1 and the Brookshaw/Morris sums are exact for quadratic
+/// fields; on the lattice M falls short (about 0.95 for Wendland C2 at h = 1.3 dx), which would
+/// make conductivity and viscosity act a few percent too weak.
+pub fn lattice_moments<K: Kernel>(k: &K, dx: f64) -> (f64, f64) {
     let m = (k.support() / dx).ceil() as i64;
-    let mut n = 0.0;
+    let e2 = crate::physics::eta2(k.h());
+    let (mut n0, mut moment) = (0.0, 0.0);
     for i in -m..=m {
         for j in -m..=m {
-            n += k.w(((i * i + j * j) as f64).sqrt() * dx);
+            let r = ((i * i + j * j) as f64).sqrt() * dx;
+            n0 += k.w(r);
+            if r > 0.0 {
+                let x = i as f64 * dx;
+                moment += x * x * k.dw_dr(r) / r * r * r / (r * r + e2);
+            }
         }
     }
-    n
+    (n0, -n0 / moment)
 }

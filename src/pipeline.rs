@@ -1,9 +1,9 @@
 //! The case turned into a pipeline of stages. A stage declares which halo fields it reads and
 //! which fields it writes; the pipeline refreshes exactly the stale halo fields the next stage
-//! reads. An effect the case does not name has no stage.
+//! reads. An effect the case does not name has no stage. Kernel values come precomputed with
+//! the neighbour lists, so stages are kernel-independent.
 
 use crate::exact_sum::ExactSum;
-use crate::kernel::{CubicSpline, Kernel, KernelKind, WendlandC2};
 use crate::neighbours::Neighbours;
 use crate::params::Params;
 use crate::particles::{Field, Particles, FLUID};
@@ -31,8 +31,8 @@ pub trait Stage {
     fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport);
 }
 
-struct Density<K>(K);
-impl<K: Kernel> Stage for Density<K> {
+struct Density;
+impl Stage for Density {
     fn name(&self) -> &'static str {
         "number_density"
     }
@@ -43,7 +43,7 @@ impl<K: Kernel> Stage for Density<K> {
         &[Field::NumberDensity]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::density::summation_number_density(&self.0, p, nb);
+        physics::density::summation_number_density(p, nb);
     }
 }
 
@@ -72,11 +72,10 @@ impl Stage for Eos {
     }
 }
 
-struct Walls<K> {
-    kernel: K,
+struct Walls {
     prm: Params,
 }
-impl<K: Kernel> Stage for Walls<K> {
+impl Stage for Walls {
     fn name(&self) -> &'static str {
         "adami2012_walls"
     }
@@ -88,15 +87,14 @@ impl<K: Kernel> Stage for Walls<K> {
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
         let prm = &self.prm;
-        physics::adami2012_walls::wall_state(&self.kernel, p, nb, prm.eos.as_ref(), &prm.body, &prm.walls, prm.mass, prm.n0);
+        physics::adami2012_walls::wall_state(p, nb, prm.eos.as_ref(), &prm.body, &prm.walls, prm.mass, prm.n0, physics::eta2(prm.h));
     }
 }
 
-struct Pressure<K> {
-    kernel: K,
+struct Pressure {
     mass: f64,
 }
-impl<K: Kernel> Stage for Pressure<K> {
+impl Stage for Pressure {
     fn name(&self) -> &'static str {
         "pressure_force"
     }
@@ -107,16 +105,16 @@ impl<K: Kernel> Stage for Pressure<K> {
         &[Field::Acceleration]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::momentum::pressure_force(&self.kernel, p, nb, self.mass);
+        physics::momentum::pressure_force(p, nb, self.mass);
     }
 }
 
-struct Viscous<K> {
-    kernel: K,
+struct Viscous {
     mass: f64,
     mu: f64,
+    h: f64,
 }
-impl<K: Kernel> Stage for Viscous<K> {
+impl Stage for Viscous {
     fn name(&self) -> &'static str {
         "viscous_force"
     }
@@ -127,7 +125,7 @@ impl<K: Kernel> Stage for Viscous<K> {
         &[Field::Acceleration]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::momentum::viscous_force(&self.kernel, p, nb, self.mass, self.mu);
+        physics::momentum::viscous_force(p, nb, self.mass, self.mu, self.h);
     }
 }
 
@@ -150,11 +148,10 @@ impl Stage for Body {
     }
 }
 
-struct Conduction<K> {
-    kernel: K,
+struct Conduction {
     prm: Params,
 }
-impl<K: Kernel> Stage for Conduction<K> {
+impl Stage for Conduction {
     fn name(&self) -> &'static str {
         "heat_conduction"
     }
@@ -166,7 +163,7 @@ impl<K: Kernel> Stage for Conduction<K> {
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport) {
         let prm = &self.prm;
-        physics::cleary1999_conduction::heat_conduction(&self.kernel, p, nb, prm.mass, prm.k, &prm.walls, &mut report.wall_heat);
+        physics::cleary1999_conduction::heat_conduction(p, nb, prm.mass, prm.k * prm.laplacian_scale, prm.h, &prm.walls, &mut report.wall_heat);
     }
 }
 
@@ -180,10 +177,7 @@ pub struct Pipeline {
 impl Pipeline {
     /// The pipeline the case calls for.
     pub fn new(prm: &Params) -> Self {
-        let stages = match prm.kernel {
-            KernelKind::WendlandC2 => build(WendlandC2::new(prm.h), prm),
-            KernelKind::CubicSpline => build(CubicSpline::new(prm.h), prm),
-        };
+        let stages = build(prm);
         let timers = vec![Duration::ZERO; stages.len()];
         Self { stages, timers }
     }
@@ -216,25 +210,25 @@ impl Pipeline {
     }
 }
 
-fn build<K: Kernel>(kernel: K, prm: &Params) -> Vec<Box<dyn Stage>> {
-    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density(kernel))];
+fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
+    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density)];
     if let Some(eos) = prm.eos {
         s.push(Box::new(Eos { eos, mass: prm.mass }));
     }
     if !prm.walls.is_empty() {
-        s.push(Box::new(Walls { kernel, prm: prm.clone() }));
+        s.push(Box::new(Walls { prm: prm.clone() }));
     }
     if prm.flow {
-        s.push(Box::new(Pressure { kernel, mass: prm.mass }));
+        s.push(Box::new(Pressure { mass: prm.mass }));
         if prm.mu > 0.0 {
-            s.push(Box::new(Viscous { kernel, mass: prm.mass, mu: prm.mu }));
+            s.push(Box::new(Viscous { mass: prm.mass, mu: prm.mu * prm.laplacian_scale, h: prm.h }));
         }
         if prm.body != BodyForce::None {
             s.push(Box::new(Body(prm.body)));
         }
     }
     if prm.thermal {
-        s.push(Box::new(Conduction { kernel, prm: prm.clone() }));
+        s.push(Box::new(Conduction { prm: prm.clone() }));
     }
     s
 }

@@ -96,7 +96,8 @@ impl<D: Domain> Solver<D> {
         self.domain.exchange(&mut self.p)?;
         self.t_exchange += t.elapsed();
         let t = Instant::now();
-        self.nb = Neighbours::build(&self.p.pos, &self.p.gid, self.p.n_owned, self.prm.support, self.prm.origin());
+        let (p, origin) = (&self.p, self.prm.origin());
+        self.nb = crate::with_kernel!(self.prm.kernel, self.prm.h, k => Neighbours::build(&k, &p.pos, &p.gid, p.n_owned, origin));
         self.t_neighbours += t.elapsed();
         let n = self.p.n_owned;
         if let Some(a) = &mut self.p.acc {

@@ -1,12 +1,17 @@
 //! Generalised wall boundary condition of Adami, Hu & Adams, J. Comput. Phys. 231 (2012):
 //! wall pressure extrapolated from the fluid with the body-force term (eq. 27),
 //! p_w = (sum_f p_f W_wf + sum_f rho_f (b_f - a_w) . r_wf W_wf) / sum_f W_wf,
-//! wall density from the inverse equation of state, and no-slip by the mirrored velocity
-//! v_w = 2 v_wall - sum_f v_f W_wf / sum_f W_wf (eq. 22, fixed walls: v_wall = 0).
-//! Isothermal walls keep their temperature; adiabatic walls take the Shepard average of the
-//! fluid temperature next to them.
+//! and wall density from the inverse equation of state.
+//! No-slip and isothermal walls extrapolate the fluid linearly through the wall surface: with
+//! the Shepard averages A~ = sum_f A_f W_wf / sum_f W_wf and s~ = sum_f s_f W_wf / sum_f W_wf of
+//! the fluid values and the fluid distances s_f from the surface, a wall particle at depth d
+//! takes A_w = A_wall - (A~ - A_wall) d / s~. This is exact for a linear profile; d = s~ gives
+//! Adami's mirror v_w = 2 v_wall - v~ (eq. 22). Walls are fixed (v_wall = 0).
+//! Adiabatic walls take the average of the fluid temperature next to them weighted with the
+//! conduction coefficients c_wf = F_wf r^2/((r^2 + eta^2) n_f) of eq. 14, so that each
+//! adiabatic wall particle exchanges zero net heat with the fluid (energy is conserved to
+//! round-off), while heat still flows along the wall through them.
 
-use crate::kernel::Kernel;
 use crate::math::Vector;
 use crate::neighbours::Neighbours;
 use crate::params::WallGroup;
@@ -15,8 +20,7 @@ use crate::physics::{BodyForce, EquationOfState};
 
 /// Set pressure, number density, velocity and temperature of the owned wall particles.
 /// `mass` is the particle mass, `n0` the number density used where no fluid is near.
-pub fn wall_state<K: Kernel>(
-    kernel: &K,
+pub fn wall_state(
     p: &mut Particles,
     nb: &Neighbours,
     eos: Option<&EquationOfState>,
@@ -24,38 +28,45 @@ pub fn wall_state<K: Kernel>(
     walls: &[WallGroup],
     mass: f64,
     n0: f64,
+    eta2: f64,
 ) {
     for i in 0..p.n_owned {
         if p.kind[i] == FLUID {
             continue;
         }
         let group = &walls[(p.kind[i] - 1) as usize];
-        let (mut sw, mut sp, mut sv, mut st) = (0.0, 0.0, Vector::zeros(), 0.0);
-        for &j in nb.of(i) {
-            let j = j as usize;
+        let (mut sw, mut sp, mut sv, mut st, mut ss) = (0.0, 0.0, Vector::zeros(), 0.0, 0.0);
+        let (mut sc, mut sct) = (0.0, 0.0);
+        for (j, w, f) in nb.pairs_of(i) {
             if p.kind[j] != FLUID {
                 continue;
             }
             let r = p.pos[i] - p.pos[j];
-            let w = kernel.w(r.norm());
             sw += w;
             sv += p.vel[j] * w;
+            ss += group.distance(&p.pos[j]) * w;
             let tj = p.temp.as_ref().map_or(0.0, |t| t[j]);
             st += tj * w;
+            let d2 = r.norm_squared();
+            let c = f * d2 / ((d2 + eta2) * p.n[j]);
+            sc += c;
+            sct += c * tj;
             if let Some(pr) = &p.p {
                 let rho_j = mass * p.n[j];
                 sp += (pr[j] + rho_j * body.at(tj).dot(&r)) * w;
             }
         }
         let has_fluid = sw > 0.0;
+        // Depth behind the surface over mean fluid distance in front of it.
+        let ratio = if has_fluid { -group.distance(&p.pos[i]) / (ss / sw) } else { 0.0 };
         if let Some(t) = &mut p.temp {
-            if let Some(tw) = group.temperature {
-                t[i] = tw;
-            } else if has_fluid {
-                t[i] = st / sw;
+            match group.temperature {
+                Some(tw) => t[i] = if has_fluid { tw - (st / sw - tw) * ratio } else { tw },
+                None if sc != 0.0 => t[i] = sct / sc,
+                None => {}
             }
         }
-        p.vel[i] = if has_fluid { -sv / sw } else { Vector::zeros() };
+        p.vel[i] = if has_fluid { -(sv / sw) * ratio } else { Vector::zeros() };
         match (eos, &mut p.p) {
             (Some(eos), Some(pr)) => {
                 let tw = p.temp.as_ref().map_or(0.0, |t| t[i]);

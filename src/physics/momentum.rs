@@ -1,13 +1,12 @@
 //! Momentum equation terms in number-density form (Hu & Adams 2006; eqs. 11, 12, 16).
 //! Each adds to the acceleration of the owned fluid particles.
 
-use crate::kernel::Kernel;
 use crate::neighbours::Neighbours;
 use crate::particles::{Particles, FLUID};
 use crate::physics::{eta2, BodyForce};
 
 /// Pressure force a_i = -(1/m) sum_j (p_i/n_i^2 + p_j/n_j^2) grad_i W_ij (eq. 11).
-pub fn pressure_force<K: Kernel>(kernel: &K, p: &mut Particles, nb: &Neighbours, mass: f64) {
+pub fn pressure_force(p: &mut Particles, nb: &Neighbours, mass: f64) {
     let pr = p.p.as_ref().expect("pressure field");
     let acc = p.acc.as_mut().expect("acceleration field");
     for i in 0..p.n_owned {
@@ -16,14 +15,8 @@ pub fn pressure_force<K: Kernel>(kernel: &K, p: &mut Particles, nb: &Neighbours,
         }
         let pi = pr[i] / (p.n[i] * p.n[i]);
         let mut a = crate::math::Vector::zeros();
-        for &j in nb.of(i) {
-            let j = j as usize;
-            let r = p.pos[i] - p.pos[j];
-            let d = r.norm();
-            if d == 0.0 {
-                continue;
-            }
-            let grad = r * (kernel.dw_dr(d) / d);
+        for (j, _, f) in nb.pairs_of(i) {
+            let grad = (p.pos[i] - p.pos[j]) * f;
             a -= grad * (pi + pr[j] / (p.n[j] * p.n[j]));
         }
         acc[i] += a / mass;
@@ -33,24 +26,19 @@ pub fn pressure_force<K: Kernel>(kernel: &K, p: &mut Particles, nb: &Neighbours,
 /// Viscous force a_i = (1/m) sum_j mu_ij/(n_i n_j) (r_ij . grad_i W_ij)/(|r_ij|^2 + eta^2) v_ij
 /// with mu_ij = 2 mu for one fluid (Morris, Fox & Zhu 1997; eq. 12). Wall particles carry the
 /// mirrored no-slip velocity.
-pub fn viscous_force<K: Kernel>(kernel: &K, p: &mut Particles, nb: &Neighbours, mass: f64, mu: f64) {
+pub fn viscous_force(p: &mut Particles, nb: &Neighbours, mass: f64, mu: f64, h: f64) {
     let acc = p.acc.as_mut().expect("acceleration field");
     let mu_ij = 2.0 * mu;
-    let e2 = eta2(kernel.h());
+    let e2 = eta2(h);
     for i in 0..p.n_owned {
         if p.kind[i] != FLUID {
             continue;
         }
         let mut a = crate::math::Vector::zeros();
-        for &j in nb.of(i) {
-            let j = j as usize;
-            let r = p.pos[i] - p.pos[j];
-            let d = r.norm();
-            if d == 0.0 {
-                continue;
-            }
-            let f = d * kernel.dw_dr(d) / (d * d + e2) / (p.n[i] * p.n[j]);
-            a += (p.vel[i] - p.vel[j]) * (mu_ij * f);
+        for (j, _, f) in nb.pairs_of(i) {
+            let d2 = (p.pos[i] - p.pos[j]).norm_squared();
+            let c = d2 * f / (d2 + e2) / (p.n[i] * p.n[j]);
+            a += (p.vel[i] - p.vel[j]) * (mu_ij * c);
         }
         acc[i] += a / mass;
     }
