@@ -277,18 +277,33 @@ pub fn line_of(text: &str, key: &str) -> Option<usize> {
     header_line
 }
 
+/// The dotted key and value written on 1-based `line` of `text`, if it holds `key = value`.
+fn key_at(text: &str, line: usize) -> Option<(String, String)> {
+    let mut table = String::new();
+    for (n, raw) in text.lines().enumerate() {
+        let l = raw.split('#').next().unwrap_or("").trim();
+        if l.starts_with('[') && l.ends_with(']') {
+            table = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+        } else if n + 1 == line {
+            let (k, v) = l.split_once('=')?;
+            let k = k.trim();
+            let key = if table.is_empty() { k.to_string() } else { format!("{table}.{k}") };
+            return Some((key, v.trim().to_string()));
+        }
+    }
+    None
+}
+
 /// Parse `text`, apply `--set key=value` overrides, and deserialise.
 pub fn parse(text: &str, overrides: &[String]) -> Result<Case, CaseError> {
     let syntax = |e: toml::de::Error| {
         let line = e.span().map(|s| text[..s.start].lines().count().max(1));
-        CaseError { key: String::new(), value: String::new(), line, message: e.message().to_string() }
+        let (key, value) = line.and_then(|l| key_at(text, l)).unwrap_or_default();
+        CaseError { key, value, line, message: e.message().to_string() }
     };
     // First the file alone, so that errors carry its line numbers.
     let mut table: toml::Table = toml::from_str(text).map_err(syntax)?;
-    toml::from_str::<Case>(text).map_err(|e| {
-        let line = e.span().map(|s| text[..s.start].lines().count().max(1));
-        CaseError { key: String::new(), value: String::new(), line, message: e.message().to_string() }
-    })?;
+    toml::from_str::<Case>(text).map_err(syntax)?;
     for o in overrides {
         let (key, value) = o.split_once('=').ok_or_else(|| CaseError {
             key: o.clone(),

@@ -1,0 +1,189 @@
+//! The binary: `check` on every shipped case and on malformed ones, and short runs on 1 and 2
+//! MPI ranks that must agree, with snapshots that read back as written.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_thermosph");
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("binary runs")
+}
+
+/// `mpirun -n N thermosph ...` with a timeout, so that a hung collective fails the test.
+fn mpirun(n: usize, args: &[&str]) -> Output {
+    Command::new("timeout")
+        .arg("300")
+        .args(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", &n.to_string(), BIN])
+        .args(args)
+        .env("OMPI_MCA_btl", "self,vader")
+        .env("OMPI_MCA_pml", "ob1")
+        .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
+        .output()
+        .expect("mpirun runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    static COUNT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let k = COUNT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let d = std::env::temp_dir().join(format!("thermosph-test-{}-{name}-{k}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn check_accepts_every_shipped_case() {
+    for entry in std::fs::read_dir(root().join("cases")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let out = run(&["check", path.to_str().unwrap()]);
+            let text = String::from_utf8_lossy(&out.stdout);
+            assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+            for word in ["particles:", "h = ", "c0 = ", "dt limits", "Ra = ", "Pr = ", "active effects:"] {
+                assert!(text.contains(word), "{}: no `{word}` in\n{text}", path.display());
+            }
+        }
+    }
+}
+
+fn check_error(case_text: &str) -> String {
+    let dir = tmp("bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, case_text).unwrap();
+    let out = run(&["check", path.to_str().unwrap()]);
+    assert!(!out.status.success(), "a malformed case was accepted");
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+fn seed_text() -> String {
+    std::fs::read_to_string(root().join("cases/cavity_ra1e5_boussinesq.toml")).unwrap()
+}
+
+#[test]
+fn check_rejects_a_bad_value_naming_key_value_and_line() {
+    let text = seed_text().replace("h_factor = 1.3 ", "h_factor = 7.5 ");
+    let line = text.lines().position(|l| l.starts_with("h_factor")).unwrap() + 1;
+    let err = check_error(&text);
+    assert!(err.contains("resolution.h_factor"), "{err}");
+    assert!(err.contains("7.5"), "{err}");
+    assert!(err.contains(&format!("line {line}")), "{err}");
+}
+
+#[test]
+fn check_rejects_an_unknown_key_and_a_wrong_type() {
+    let err = check_error(&seed_text().replace("h_factor = 1.3 ", "h_fctor = 1.3 "));
+    assert!(err.contains("h_fctor"), "{err}");
+    let err = check_error(&seed_text().replace("nx = 70 ", "nx = \"seventy\" "));
+    assert!(err.contains("line 11") && err.contains("resolution.nx"), "{err}");
+}
+
+#[test]
+fn check_rejects_a_missing_modified_eos_parameter() {
+    let text = seed_text().replace("buoyancy = \"boussinesq\"", "buoyancy = \"modified_eos\"");
+    let err = check_error(&text);
+    assert!(err.contains("flow.eos_beta"), "{err}");
+}
+
+#[test]
+fn set_overrides_a_key() {
+    let case = root().join("cases/cavity_ra1e5_boussinesq.toml");
+    let out = run(&["check", case.to_str().unwrap(), "--set", "resolution.nx=20"]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("400 fluid 20 x 20"));
+    let out = run(&["check", case.to_str().unwrap(), "--set", "resolution.h_factor=9"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--set"), "{err}");
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// A short cavity run at Ra = 1e5 on 1 and on 2 ranks: same summary, bitwise equal snapshots.
+#[test]
+fn one_and_two_ranks_agree_bitwise() {
+    let case = root().join("cases/cavity_ra1e5_boussinesq.toml");
+    let args = |out: &Path| {
+        vec![
+            "run".to_string(),
+            case.to_str().unwrap().to_string(),
+            "--out".into(),
+            out.to_str().unwrap().to_string(),
+            "--max-steps".into(),
+            "400".into(),
+            "--set".into(),
+            "resolution.nx=30".into(),
+            "--set".into(),
+            "run.steady_window=200".into(),
+        ]
+    };
+    let (d1, d2) = (tmp("r1"), tmp("r2"));
+    let a1 = args(&d1);
+    let a2 = args(&d2);
+    let o1 = mpirun(1, &a1.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o1.status.success(), "{}", String::from_utf8_lossy(&o1.stderr));
+    let o2 = mpirun(2, &a2.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o2.status.success(), "{}", String::from_utf8_lossy(&o2.stderr));
+    let (s1, s2) = (summary(&d1), summary(&d2));
+    assert_eq!(s2["ranks"], 2);
+    for key in ["steps", "time", "particles", "steady", "nu_hot", "nu_cold", "u_max", "y_u_max", "v_max", "x_v_max", "history"] {
+        assert_eq!(s1[key], s2[key], "{key} differs between 1 and 2 ranks");
+    }
+    assert!(s1["nu_hot"].as_f64().unwrap() > 0.0, "no Nu measured");
+    let last = |d: &Path| {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "h5")).collect();
+        v.sort();
+        v.pop().unwrap()
+    };
+    for ds in ["position", "velocity", "temperature", "pressure", "number_density", "gid", "kind"] {
+        let out = Command::new("h5diff").args([last(&d1).to_str().unwrap(), last(&d2).to_str().unwrap(), &format!("/{ds}")]).output().expect("h5diff runs");
+        assert!(out.status.success(), "h5diff {ds}: {}", String::from_utf8_lossy(&out.stdout));
+    }
+    assert!(std::fs::read_to_string(d2.join("snapshots.xmf")).unwrap().contains("Polyvertex"));
+}
+
+/// The step-0 snapshot holds the initial lattice in global-id order with its attributes.
+#[test]
+fn snapshots_read_back_with_the_values_written() {
+    let case = root().join("cases/cavity_ra1e3_boussinesq.toml");
+    let dir = tmp("h5");
+    let out = mpirun(2, &["run", case.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "3", "--set", "resolution.nx=20"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let f = hdf5::File::open(dir.join("snap_000000.h5")).unwrap();
+    let gid: Vec<u64> = f.dataset("gid").unwrap().read_raw().unwrap();
+    assert_eq!(gid, (0..gid.len() as u64).collect::<Vec<_>>());
+    let pos: Vec<f64> = f.dataset("position").unwrap().read_raw().unwrap();
+    let dx = 1.0 / 20.0;
+    // Fluid first, row by row: particle k at ((k % 20) + 1/2, (k / 20) + 1/2) dx.
+    for k in 0..400 {
+        assert_eq!(pos[2 * k], ((k % 20) as f64 + 0.5) * dx);
+        assert_eq!(pos[2 * k + 1], ((k / 20) as f64 + 0.5) * dx);
+    }
+    let kind: Vec<u8> = f.dataset("kind").unwrap().read_raw().unwrap();
+    assert!(kind[..400].iter().all(|&k| k == 0) && kind[400..].iter().all(|&k| k > 0));
+    let t: Vec<f64> = f.dataset("temperature").unwrap().read_raw().unwrap();
+    assert!(t[..400].iter().all(|&x| x == 0.5));
+    assert_eq!(f.attr("step").unwrap().read_scalar::<u64>().unwrap(), 0);
+    let text: hdf5::types::VarLenUnicode = f.attr("case").unwrap().read_scalar().unwrap();
+    assert!(text.as_str().contains("rayleigh = 1000.0"), "{}", text.as_str());
+    let later = hdf5::File::open(dir.join("snap_000001.h5")).unwrap();
+    assert_eq!(later.attr("step").unwrap().read_scalar::<u64>().unwrap(), 3);
+}
+
+/// An error on the ranks ends the job with a non-zero exit and the cause, not a hang.
+#[test]
+fn a_bad_case_ends_a_parallel_run_with_the_cause() {
+    let dir = tmp("abort");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, seed_text().replace("nx = 70 ", "nx = 1 ")).unwrap();
+    let out = mpirun(2, &["run", path.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert_ne!(out.status.code(), Some(124), "timed out: the job hung");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("resolution.nx"));
+}

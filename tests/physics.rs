@@ -1,0 +1,163 @@
+//! Physics through the library on one process (`SerialDomain`): conservation to round-off and
+//! the 1-D steady conduction profile.
+
+use thermosph::case;
+use thermosph::domain::SerialDomain;
+use thermosph::math::Vector;
+use thermosph::params::{self, Params};
+use thermosph::particles::FLUID;
+use thermosph::setup::initial_particles;
+use thermosph::solver::Solver;
+
+fn params(text: &str) -> Params {
+    let c = case::parse(text, &[]).expect("case parses");
+    params::derive(&c, text, &[]).expect("case is valid")
+}
+
+/// A pseudo-random number in [-1, 1) from an integer (no dependency on a generator crate).
+fn noise(k: u64) -> f64 {
+    let x = k.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+}
+
+#[test]
+fn momentum_is_conserved_without_walls_or_body_force() {
+    let prm = params(
+        r#"
+        [geometry]
+        width = 1.0
+        height = 1.0
+        [resolution]
+        nx = 20
+        [fluid]
+        density = 1000.0
+        viscosity = 0.05
+        [flow]
+        buoyancy = "none"
+        sound_speed = 10.0
+        background_pressure = 0.05
+        [run]
+        end_time = 1.0
+        "#,
+    );
+    let mut p = initial_particles(&prm);
+    for i in 0..p.len() {
+        p.vel[i] = Vector::new(noise(2 * i as u64), noise(2 * i as u64 + 1)) * 0.5;
+    }
+    let mut s = Solver::new(prm, p, SerialDomain).unwrap();
+    let before = s.local_momentum();
+    let scale: f64 = (0..s.p.n_owned).map(|i| s.prm.mass * s.p.vel[i].norm()).sum();
+    for _ in 0..200 {
+        s.advance().unwrap();
+    }
+    let drift = (s.local_momentum() - before).norm() / scale;
+    assert!(drift < 1e-13, "relative momentum change {drift:e}");
+    // The flow did something: velocities changed.
+    let moved: f64 = (0..s.p.n_owned).map(|i| s.p.vel[i].norm()).sum();
+    assert!(moved.is_finite() && moved > 0.0);
+}
+
+const ADIABATIC_BOX: &str = r#"
+    [geometry]
+    width = 1.0
+    height = 1.0
+    [resolution]
+    nx = 24
+    [fluid]
+    density = 1.0
+    viscosity = 0.01
+    conductivity = 0.01
+    heat_capacity = 1.0
+    expansion = 1.0
+    [walls.left]
+    [walls.right]
+    [walls.bottom]
+    [walls.top]
+    [thermal]
+    initial_temperature = 0.5
+    [flow]
+    gravity = 1.0
+    buoyancy = "boussinesq"
+    sound_speed = 5.0
+    [run]
+    end_time = 10.0
+"#;
+
+#[test]
+fn thermal_energy_is_conserved_with_adiabatic_walls() {
+    let prm = params(ADIABATIC_BOX);
+    let mut p = initial_particles(&prm);
+    // Hot left half, cold right half: heat flows and buoyancy stirs the fluid.
+    for i in 0..p.len() {
+        if p.kind[i] == FLUID {
+            let t = if p.pos[i].x < 0.5 { 1.0 } else { 0.0 };
+            p.temp.as_mut().unwrap()[i] = t;
+            p.energy.as_mut().unwrap()[i] = prm.cp * t;
+        }
+    }
+    let mut s = Solver::new(prm, p, SerialDomain).unwrap();
+    let before = s.local_thermal_energy();
+    for _ in 0..300 {
+        s.advance().unwrap();
+    }
+    let after = s.local_thermal_energy();
+    assert!(((after - before) / before).abs() < 1e-12, "relative energy change {:e}", (after - before) / before);
+    // Heat did flow: the sharp front has spread.
+    let t = s.p.temp.as_ref().unwrap();
+    let mixed = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID && t[i] > 0.05 && t[i] < 0.95).count();
+    assert!(mixed > 20, "only {mixed} particles between the two temperatures");
+    let speed = (0..s.p.n_owned).map(|i| s.p.vel[i].norm()).fold(0.0, f64::max);
+    assert!(speed > 0.0, "buoyancy moved nothing");
+}
+
+#[test]
+fn steady_conduction_between_isothermal_walls_is_linear() {
+    let prm = params(SLAB);
+    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+    while s.time < s.prm.end_time && !s.is_steady() {
+        s.advance().unwrap();
+    }
+    assert!(s.is_steady(), "not steady by t = {}", s.time);
+    let t = s.p.temp.as_ref().unwrap();
+    let (mut worst, mut at) = (0.0f64, Vector::zeros());
+    for i in 0..s.p.n_owned {
+        if s.p.kind[i] == FLUID {
+            let exact = 2.0 - s.p.pos[i].x;
+            if (t[i] - exact).abs() > worst {
+                worst = (t[i] - exact).abs();
+                at = s.p.pos[i];
+            }
+        }
+    }
+    // Largest error sits in the corners, where the adiabatic wall average is one-sided.
+    assert!(worst < 3e-3, "largest deviation from the linear profile {worst} at {at:?}, t = {}", s.time);
+    let w = s.windows.last().unwrap();
+    // Nu = 1 for pure conduction; the corner wall particles add a little heat near the corners.
+    assert!((w.nu_hot - 1.0).abs() < 0.02 && (w.nu_cold - 1.0).abs() < 0.02, "Nu {} / {}", w.nu_hot, w.nu_cold);
+}
+
+/// A slab between a wall at 2 K and one at 1 K, adiabatic top and bottom, no flow.
+const SLAB: &str = r#"
+    [geometry]
+    width = 1.0
+    height = 1.0
+    [resolution]
+    nx = 30
+    [fluid]
+    density = 1.0
+    conductivity = 1.0
+    heat_capacity = 1.0
+    [walls.left]
+    thermal = "isothermal"
+    temperature = 2.0
+    [walls.right]
+    thermal = "isothermal"
+    temperature = 1.0
+    [walls.bottom]
+    [walls.top]
+    [thermal]
+    initial_temperature = 1.0
+    [run]
+    end_time = 3.0
+    steady_tolerance = 1e-5
+"#;
