@@ -58,14 +58,19 @@ pub struct WendlandC2 {
     norm: f64,
 }
 
+/// sigma/h^d with the dimension's constant sigma.
+fn normalisation(sigma_2d: f64, sigma_3d: f64, h: f64) -> f64 {
+    let sigma = match DIM {
+        2 => sigma_2d,
+        3 => sigma_3d,
+        _ => unreachable!("kernels are defined here for 2-D and 3-D"),
+    };
+    sigma / h.powi(DIM as i32)
+}
+
 impl Kernel for WendlandC2 {
     fn new(h: f64) -> Self {
-        let sigma = match DIM {
-            2 => 7.0 / (4.0 * pi()),
-            3 => 21.0 / (16.0 * pi()),
-            _ => unreachable!("Wendland C2 is defined here for 2-D and 3-D"),
-        };
-        Self { h, norm: sigma / h.powi(DIM as i32) }
+        Self { h, norm: normalisation(7.0 / (4.0 * pi()), 21.0 / (16.0 * pi()), h) }
     }
     fn support_factor() -> f64 {
         2.0
@@ -103,12 +108,7 @@ pub struct CubicSpline {
 
 impl Kernel for CubicSpline {
     fn new(h: f64) -> Self {
-        let sigma = match DIM {
-            2 => 10.0 / (7.0 * pi()),
-            3 => 1.0 / pi(),
-            _ => unreachable!("the cubic spline is defined here for 2-D and 3-D"),
-        };
-        Self { h, norm: sigma / h.powi(DIM as i32) }
+        Self { h, norm: normalisation(10.0 / (7.0 * pi()), 1.0 / pi(), h) }
     }
     fn support_factor() -> f64 {
         2.0

@@ -124,6 +124,12 @@ impl Params {
         Vector::new(-t, -t)
     }
 
+    /// Above-right of every wall particle: with `origin`, the box no particle may leave.
+    pub fn far_corner(&self) -> Vector {
+        let t = (self.wall_layers as f64 + 1.0) * self.dx;
+        Vector::new(self.width + t, self.height + t)
+    }
+
     /// Names of the active physical effects, in pipeline order.
     pub fn effects(&self) -> Vec<String> {
         let mut e = Vec::new();

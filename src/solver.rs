@@ -145,11 +145,21 @@ impl<D: Domain> Solver<D> {
         let t = Instant::now();
         self.kick(0.5 * dt);
         if self.prm.flow {
+            let (lo, hi) = (self.prm.origin(), self.prm.far_corner());
             let p = &mut self.p;
             for i in 0..p.n_owned {
                 if p.kind[i] == FLUID {
                     let v = p.vel[i];
                     p.pos[i] += v * dt;
+                    let x = p.pos[i];
+                    anyhow::ensure!(
+                        x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]),
+                        "step {}: fluid particle {} left the domain (position {:?}, velocity {:?})",
+                        self.step + 1,
+                        p.gid[i],
+                        x.as_slice(),
+                        v.as_slice()
+                    );
                 }
             }
         }
