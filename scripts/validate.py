@@ -1,0 +1,46 @@
+#!/usr/bin/env python3
+"""Run cavity cases to steady state and tabulate Nu and velocity maxima against de Vahl Davis.
+
+    python3 scripts/validate.py [--ranks 2] [--out out/validate] [CASE.toml ...]
+
+Default cases: the four Boussinesq cavities in cases/. Writes OUT/validation.md and
+OUT/validation.csv from the runs' summary.json files (nothing is typed in).
+"""
+import argparse, csv, json, os, pathlib, subprocess, sys
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+ap = argparse.ArgumentParser()
+ap.add_argument("cases", nargs="*")
+ap.add_argument("--ranks", type=int, default=2)
+ap.add_argument("--out", default=str(ROOT / "out" / "validate"))
+ap.add_argument("--set", action="append", default=[], help="key=value passed to every run")
+a = ap.parse_args()
+cases = a.cases or sorted(str(p) for p in (ROOT / "cases").glob("cavity_ra1e*_boussinesq.toml"))
+env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+           OMPI_MCA_btl="self,vader", OMPI_MCA_pml="ob1", OMPI_MCA_btl_vader_single_copy_mechanism="none")
+rows = []
+for case in cases:
+    out = pathlib.Path(a.out) / pathlib.Path(case).stem
+    cmd = ["mpirun", "--oversubscribe", "-n", str(a.ranks), str(ROOT / "target/release/thermosph"),
+           "run", case, "--out", str(out)] + [x for s in a.set for x in ("--set", s)]
+    print(" ".join(cmd), flush=True)
+    subprocess.run(cmd, check=True, env=env)
+    s = json.load(open(out / "summary.json"))
+    r = s.get("reference") or {}
+    err = lambda got, key: 100.0 * (got / r[key] - 1.0) if key in r else float("nan")
+    rows.append({
+        "case": pathlib.Path(case).stem, "Ra": s["rayleigh"], "fluid_particles": s["fluid_particles"],
+        "ranks": s["ranks"], "steps": s["steps"], "steady": s["steady"], "wall_s": round(s["wall_seconds"], 1),
+        "Nu_hot": round(s["nu_hot"], 4), "Nu_err_%": round(err(s["nu_hot"], "nu"), 2),
+        "u_max": round(s["u_max"], 3), "u_err_%": round(err(s["u_max"], "u_max"), 2), "y_u_max": round(s["y_u_max"], 4),
+        "v_max": round(s["v_max"], 3), "v_err_%": round(err(s["v_max"], "v_max"), 2), "x_v_max": round(s["x_v_max"], 4),
+    })
+pathlib.Path(a.out).mkdir(parents=True, exist_ok=True)
+with open(pathlib.Path(a.out) / "validation.csv", "w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+md = "| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]) + "\n"
+md += "".join("| " + " | ".join(str(v) for v in r.values()) + " |\n" for r in rows)
+(pathlib.Path(a.out) / "validation.md").write_text(md)
+print(md)
