@@ -55,9 +55,14 @@ pub struct CentreLineMaxima {
 /// Shepard interpolation sum_j v_j W / sum_j W of fluid velocities along the two centre lines,
 /// sampled at `samples` points, maxima refined by a parabola through the best three.
 pub fn centre_line_maxima<K: Kernel>(kernel: &K, pos: &[Vector], vel: &[Vector], width: f64, height: f64, samples: usize) -> CentreLineMaxima {
-    let interp = |at: Vector, comp: usize| -> f64 {
+    // Only particles within the support of a centre line contribute.
+    let near = |axis: usize, at: f64| -> Vec<(Vector, Vector)> {
+        pos.iter().zip(vel).filter(|(x, _)| (x[axis] - at).abs() < kernel.support()).map(|(x, v)| (*x, *v)).collect()
+    };
+    let (vertical, horizontal) = (near(0, 0.5 * width), near(1, 0.5 * height));
+    let interp = |line: &[(Vector, Vector)], at: Vector, comp: usize| -> f64 {
         let (mut s, mut w) = (0.0, 0.0);
-        for (x, v) in pos.iter().zip(vel) {
+        for (x, v) in line {
             let wk = kernel.w((at - x).norm());
             s += v[comp] * wk;
             w += wk;
@@ -77,7 +82,7 @@ pub fn centre_line_maxima<K: Kernel>(kernel: &K, pos: &[Vector], vel: &[Vector],
         let step = len / samples as f64;
         (b - 0.25 * (a - c) * shift, xs[k] + shift * step)
     };
-    let (u_max, y_u_max) = maximum(height, &|y| interp(Vector::new(0.5 * width, y), 0));
-    let (v_max, x_v_max) = maximum(width, &|x| interp(Vector::new(x, 0.5 * height), 1));
+    let (u_max, y_u_max) = maximum(height, &|y| interp(&vertical, Vector::new(0.5 * width, y), 0));
+    let (v_max, x_v_max) = maximum(width, &|x| interp(&horizontal, Vector::new(x, 0.5 * height), 1));
     CentreLineMaxima { u_max, y_u_max, v_max, x_v_max }
 }

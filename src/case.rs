@@ -301,9 +301,12 @@ pub fn parse(text: &str, overrides: &[String]) -> Result<Case, CaseError> {
         let (key, value) = line.and_then(|l| key_at(text, l)).unwrap_or_default();
         CaseError { key, value, line, message: e.message().to_string() }
     };
-    // First the file alone, so that errors carry its line numbers.
+    // The file alone first, so that its errors carry line numbers.
+    let case: Case = toml::from_str(text).map_err(syntax)?;
+    if overrides.is_empty() {
+        return Ok(case);
+    }
     let mut table: toml::Table = toml::from_str(text).map_err(syntax)?;
-    toml::from_str::<Case>(text).map_err(syntax)?;
     for o in overrides {
         let (key, value) = o.split_once('=').ok_or_else(|| CaseError {
             key: o.clone(),
@@ -331,9 +334,6 @@ pub fn parse(text: &str, overrides: &[String]) -> Result<Case, CaseError> {
                 })?;
         }
         node.insert(parts[parts.len() - 1].to_string(), parsed);
-    }
-    if overrides.is_empty() {
-        return toml::from_str(text).map_err(syntax);
     }
     Case::deserialize(toml::Value::Table(table)).map_err(|e| CaseError {
         key: String::new(),

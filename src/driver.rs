@@ -88,10 +88,9 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let cuts = MpiDomain::balanced_cuts(&xs, size);
     let domain = MpiDomain::new(comm, &cuts, prm.support)?;
     let (lo, hi) = domain.strip();
-    let mut mine = all.clone();
     let keep: Vec<bool> = xs.iter().map(|&x| x >= lo && x < hi).collect();
+    let mut mine = all;
     mine.retain_owned(&keep);
-    drop(all);
 
     let mut solver = Solver::new(prm.clone(), mine, domain)?;
     let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p);

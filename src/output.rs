@@ -70,19 +70,13 @@ impl SnapshotWriter {
         let size = comm.size() as u64;
         let rank = comm.rank() as u64;
         let block_start = |r: u64| r * self.total / size;
-        let owner = |g: u64| ((g + 1) * size - 1) / self.total.max(1);
+        let starts: Vec<u64> = (0..size).map(block_start).collect();
         let fields: Vec<Field> = self.fields.iter().map(|(f, _)| *f).collect();
         let w = self.record_width();
         let mut per: Vec<Vec<f64>> = vec![Vec::new(); size as usize];
         for i in 0..p.n_owned {
-            let mut r = owner(p.gid[i]).min(size - 1);
-            while block_start(r) > p.gid[i] {
-                r -= 1;
-            }
-            while r + 1 < size && block_start(r + 1) <= p.gid[i] {
-                r += 1;
-            }
-            p.pack(i, &fields, &mut per[r as usize]);
+            let owner = starts.partition_point(|&s| s <= p.gid[i]) - 1;
+            p.pack(i, &fields, &mut per[owner]);
         }
         let send_counts: Vec<i32> = per.iter().map(|v| v.len() as i32).collect();
         let mut recv_counts = vec![0i32; size as usize];
