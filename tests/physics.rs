@@ -87,9 +87,11 @@ const ADIABATIC_BOX: &str = r#"
 fn thermal_energy_is_conserved_with_adiabatic_walls() {
     let prm = params(ADIABATIC_BOX);
     let mut p = initial_particles(&prm);
-    // Hot left half, cold right half: heat flows and buoyancy stirs the fluid.
+    // Hot left half, cold right half: heat flows and buoyancy stirs the fluid. Jittered
+    // positions make the number density uneven, so only exact pair antisymmetry conserves.
     for i in 0..p.len() {
         if p.kind[i] == FLUID {
+            p.pos[i] += Vector::new(noise(3 * i as u64), noise(3 * i as u64 + 1)) * (0.1 * prm.dx);
             let t = if p.pos[i].x < 0.5 { 1.0 } else { 0.0 };
             p.temp.as_mut().unwrap()[i] = t;
             p.energy.as_mut().unwrap()[i] = prm.cp * t;
