@@ -199,6 +199,10 @@ pub struct Flow {
     /// Background pressure p_b as a fraction of rho0 c0^2 (default 0).
     #[serde(default)]
     pub background_pressure: f64,
+    /// Particle shifting coefficient A (Lind et al. 2012 with the step size of Skillen et al.
+    /// 2013): particles drift by an extra -A h |v| dt grad C. 0 (default) is off.
+    #[serde(default)]
+    pub shifting: f64,
 }
 
 /// `[run]`.

@@ -97,6 +97,8 @@ pub struct Params {
     pub eos: Option<EquationOfState>,
     /// Body force, with flow.
     pub body: BodyForce,
+    /// Particle shifting coefficient A (0: off).
+    pub shifting: f64,
     /// Heat transport on.
     pub thermal: bool,
     /// Momentum equation on.
@@ -148,6 +150,9 @@ impl Params {
                 BodyForce::Boussinesq { .. } => e.push("Boussinesq buoyancy".into()),
                 BodyForce::None => {}
             }
+        }
+        if self.shifting > 0.0 {
+            e.push("particle shifting".into());
         }
         if !self.walls.is_empty() {
             e.push("Adami 2012 walls".into());
@@ -347,7 +352,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     };
 
     // Flow: sound speed, equation of state, body force.
-    let (mut c0, mut eos, mut body) = (0.0, None, BodyForce::None);
+    let (mut c0, mut eos, mut body, mut shifting) = (0.0, None, BodyForce::None, 0.0);
     if let Some(fl) = &case.flow {
         let g = Vector::new(0.0, -gravity);
         let gravity_applied = matches!(fl.buoyancy, Buoyancy::ModifiedEos | Buoyancy::None) && gravity > 0.0;
@@ -369,6 +374,10 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
             return Err(err("flow.background_pressure", pb.to_string(), "is a fraction of rho0 c0^2 in [0, 10]".into()));
         }
         let pb = pb * rho0 * c0 * c0;
+        shifting = fl.shifting;
+        if !(0.0..=10.0).contains(&shifting) {
+            return Err(err("flow.shifting", shifting.to_string(), "must lie in [0, 10] (0 is off)".into()));
+        }
         match fl.buoyancy {
             Buoyancy::Boussinesq => {
                 if !thermal || beta <= 0.0 {
@@ -446,6 +455,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         t_ref,
         eos,
         body,
+        shifting,
         thermal,
         flow,
         end_time,

@@ -32,6 +32,8 @@ pub enum Field {
     EnergyRate,
     /// Temperature T = U/c_p (K).
     Temperature,
+    /// Particle shifting velocity (m/s), added to the drift.
+    Shift,
 }
 
 impl Field {
@@ -48,6 +50,7 @@ impl Field {
             Field::Energy => "internal_energy",
             Field::EnergyRate => "internal_energy_rate",
             Field::Temperature => "temperature",
+            Field::Shift => "shifting_velocity",
         }
     }
     /// Units of the field, as written to the output.
@@ -62,6 +65,7 @@ impl Field {
             Field::Energy => "J/kg",
             Field::EnergyRate => "W/kg",
             Field::Temperature => "K",
+            Field::Shift => "m/s",
         }
     }
 }
@@ -175,17 +179,20 @@ pub struct Particles {
     pub energy_rate: Option<Vec<f64>>,
     /// Temperature (K), present when heat is transported.
     pub temp: Option<Vec<f64>>,
+    /// Shifting velocity (m/s), present with particle shifting.
+    pub shift: Option<Vec<Vector>>,
 }
 
 impl Particles {
     /// Empty storage with the optional fields switched on as asked.
-    pub fn new(momentum: bool, thermal: bool) -> Self {
+    pub fn new(momentum: bool, thermal: bool, shifting: bool) -> Self {
         Self {
             acc: momentum.then(Vec::new),
             p: momentum.then(Vec::new),
             energy: thermal.then(Vec::new),
             energy_rate: thermal.then(Vec::new),
             temp: thermal.then(Vec::new),
+            shift: shifting.then(Vec::new),
             ..Default::default()
         }
     }
@@ -213,6 +220,9 @@ impl Particles {
         if self.energy.is_some() {
             f.extend([Field::Energy, Field::EnergyRate, Field::Temperature]);
         }
+        if self.shift.is_some() {
+            f.push(Field::Shift);
+        }
         f
     }
 
@@ -229,6 +239,7 @@ impl Particles {
             Field::Energy => self.energy.as_ref()?,
             Field::EnergyRate => self.energy_rate.as_ref()?,
             Field::Temperature => self.temp.as_ref()?,
+            Field::Shift => self.shift.as_ref()?,
         })
     }
 
@@ -245,6 +256,7 @@ impl Particles {
             Field::Energy => self.energy.as_mut()?,
             Field::EnergyRate => self.energy_rate.as_mut()?,
             Field::Temperature => self.temp.as_mut()?,
+            Field::Shift => self.shift.as_mut()?,
         })
     }
 
@@ -337,6 +349,9 @@ impl Particles {
         if let Some(t) = &mut self.temp {
             t.push(temp);
         }
+        if let Some(s) = &mut self.shift {
+            s.push(Vector::zeros());
+        }
     }
 }
 
@@ -346,13 +361,13 @@ mod tests {
 
     #[test]
     fn pack_round_trip_is_bit_exact() {
-        let mut a = Particles::new(true, true);
+        let mut a = Particles::new(true, true, false);
         a.push(u64::MAX - 3, 2, Vector::new(0.1, -2.5), Vector::new(1e-300, 3.0), 7.0, 0.25);
         a.n_owned = 1;
         let fields = a.fields();
         let mut buf = Vec::new();
         a.pack(0, &fields, &mut buf);
-        let mut b = Particles::new(true, true);
+        let mut b = Particles::new(true, true, false);
         b.push_packed(&buf);
         assert_eq!(b.gid, a.gid);
         assert_eq!(b.kind, a.kind);

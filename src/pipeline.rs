@@ -47,6 +47,26 @@ impl Stage for Density {
     }
 }
 
+struct Shifting {
+    a: f64,
+    h: f64,
+    w_dx: f64,
+}
+impl Stage for Shifting {
+    fn name(&self) -> &'static str {
+        "particle_shifting"
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[Field::NumberDensity]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Shift]
+    }
+    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
+        physics::lind2012_shifting::shifting_velocity(p, nb, self.a, self.h, self.w_dx);
+    }
+}
+
 struct Eos {
     eos: EquationOfState,
     mass: f64,
@@ -217,6 +237,10 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
     }
     if !prm.walls.is_empty() {
         s.push(Box::new(Walls { prm: prm.clone() }));
+    }
+    if prm.shifting > 0.0 {
+        let w_dx = crate::with_kernel!(prm.kernel, prm.h, k => crate::kernel::Kernel::w(&k, prm.dx));
+        s.push(Box::new(Shifting { a: prm.shifting, h: prm.h, w_dx }));
     }
     if prm.flow {
         s.push(Box::new(Pressure { mass: prm.mass }));

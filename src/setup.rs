@@ -8,7 +8,7 @@ use crate::particles::{Kind, Particles, FLUID};
 
 /// Every particle of the case (each rank makes them all and keeps its strip).
 pub fn initial_particles(prm: &Params) -> Particles {
-    let mut p = Particles::new(prm.flow, prm.thermal);
+    let mut p = Particles::new(prm.flow, prm.thermal, prm.shifting > 0.0);
     let dx = prm.dx;
     let mut gid = 0u64;
     let mut add = |p: &mut Particles, kind: Kind, x: f64, y: f64, t: f64| {

@@ -4,6 +4,7 @@
 
 use crate::domain::Domain;
 use crate::exact_sum::ExactSum;
+use crate::math::Vector;
 use crate::neighbours::Neighbours;
 use crate::params::Params;
 use crate::particles::{Particles, FLUID};
@@ -101,7 +102,7 @@ impl<D: Domain> Solver<D> {
         self.t_neighbours += t.elapsed();
         let n = self.p.n_owned;
         if let Some(a) = &mut self.p.acc {
-            a[..n].iter_mut().for_each(|a| *a = crate::math::Vector::zeros());
+            a[..n].iter_mut().for_each(|a| *a = Vector::zeros());
         }
         if let Some(r) = &mut self.p.energy_rate {
             r[..n].iter_mut().for_each(|r| *r = 0.0);
@@ -149,7 +150,7 @@ impl<D: Domain> Solver<D> {
             let p = &mut self.p;
             for i in 0..p.n_owned {
                 if p.kind[i] == FLUID {
-                    let v = p.vel[i];
+                    let v = p.vel[i] + p.shift.as_ref().map_or(Vector::zeros(), |s| s[i]);
                     p.pos[i] += v * dt;
                     let x = p.pos[i];
                     anyhow::ensure!(

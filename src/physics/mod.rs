@@ -4,6 +4,7 @@
 pub mod adami2012_walls;
 pub mod cleary1999_conduction;
 pub mod density;
+pub mod lind2012_shifting;
 pub mod momentum;
 pub mod timestep;
 
