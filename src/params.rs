@@ -418,7 +418,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     };
     let steady_window = match run.steady_window {
         Some(t) => positive("run.steady_window", t)?,
-        None => (0.02 * t_diff).min(end_time / 10.0),
+        None => (0.05 * t_diff).min(end_time / 10.0),
     };
     let steady_tolerance = positive("run.steady_tolerance", run.steady_tolerance)?;
     let balance_tolerance = positive("run.balance_tolerance", run.balance_tolerance)?;
