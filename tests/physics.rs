@@ -3,6 +3,7 @@
 
 use thermosph::case;
 use thermosph::domain::SerialDomain;
+use thermosph::kernel::{Kernel, WendlandC2};
 use thermosph::math::Vector;
 use thermosph::params::{self, Params};
 use thermosph::particles::FLUID;
@@ -163,3 +164,75 @@ const SLAB: &str = r#"
     end_time = 3.0
     steady_tolerance = 1e-5
 "#;
+
+/// The cavity at Ra = 100 is in the Stokes limit: the stream function solves
+/// nabla^4 psi = Ra dT/dx with T = 1 - x, the clamped-plate problem, whose centre value is
+/// 0.00126532 Ra in units of a (Timoshenko & Woinowsky-Krieger, Table 35). psi at the centre is
+/// the integral of u along x = 1/2 from the bottom wall to mid-height.
+#[test]
+fn stokes_limit_cavity_matches_the_clamped_plate() {
+    let text = r#"
+        [geometry]
+        width = 1.0
+        height = 1.0
+        [resolution]
+        nx = 30
+        [fluid]
+        density = 1.0
+        heat_capacity = 1.0
+        expansion = 1.0
+        rayleigh = 100.0
+        prandtl = 0.71
+        [walls.left]
+        thermal = "isothermal"
+        temperature = 1.0
+        [walls.right]
+        thermal = "isothermal"
+        temperature = 0.0
+        [walls.bottom]
+        [walls.top]
+        [thermal]
+        initial_temperature = 0.5
+        [flow]
+        gravity = 1.0
+        buoyancy = "boussinesq"
+        shifting = 1.0
+        [run]
+        end_time = 20.0
+        stop_at_steady = false
+    "#;
+    let prm = params(text);
+    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+    let kernel = WendlandC2::new(prm.h);
+    let centre_psi = |s: &Solver<SerialDomain>| -> f64 {
+        let samples = 100;
+        let mut psi = 0.0;
+        for k in 0..samples {
+            let at = Vector::new(0.5, 0.5 * (k as f64 + 0.5) / samples as f64);
+            let (mut uw, mut w) = (0.0, 0.0);
+            for i in 0..s.p.n_owned {
+                if s.p.kind[i] == FLUID {
+                    let wk = kernel.w((at - s.p.pos[i]).norm());
+                    uw += wk * s.p.vel[i].x;
+                    w += wk;
+                }
+            }
+            psi += uw / w * 0.5 / samples as f64;
+        }
+        psi.abs()
+    };
+    // Particle noise makes psi wander by about 2%: average over the second diffusion time.
+    let t_diff = prm.length * prm.length / prm.alpha;
+    let (mut sum, mut count) = (0.0, 0);
+    while s.time < 2.0 * t_diff {
+        s.advance().unwrap();
+        if s.time > t_diff && s.step % 100 == 0 {
+            sum += centre_psi(&s);
+            count += 1;
+        }
+    }
+    let psi = sum / count as f64;
+    let psi = psi.abs() * prm.length / prm.alpha;
+    let plate = 0.00126532 * 100.0;
+    assert!((psi / plate - 1.0).abs() < 0.03, "psi at the centre {psi}, clamped plate {plate}");
+}
