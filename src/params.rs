@@ -394,6 +394,15 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                     return Err(err("flow.buoyancy", "\"modified_eos\"".into(), "needs [thermal]".into()));
                 }
                 let b = required("flow.eos_beta", fl.eos_beta, "buoyancy = \"modified_eos\" needs flow.eos_beta (1/K)")?;
+                for t in wall_t.iter().copied().chain([t_init]) {
+                    if 1.0 + b * (t - t_ref) <= 0.0 {
+                        return Err(err(
+                            "flow.eos_beta",
+                            b.to_string(),
+                            format!("1 + beta_eos (T - T0) must stay positive; it is {} at T = {t} K", 1.0 + b * (t - t_ref)),
+                        ));
+                    }
+                }
                 eos = Some(EquationOfState::Modified { rho0, c0, pb, beta: b, t0: t_ref });
                 body = if gravity > 0.0 { BodyForce::Gravity { g } } else { BodyForce::None };
             }

@@ -4,7 +4,31 @@
 
 use crate::math::Vector;
 use crate::params::Params;
+use crate::physics::BodyForce;
 use crate::particles::{Kind, Particles, FLUID};
+
+/// Heights of the fluid rows: uniform, or, where gravity acts on the equation of state, spaced
+/// for hydrostatic balance so the run does not start with a collapse. With p = c0^2 (rho - rho0)
+/// at T0, dp/dy = -rho g gives rho = rho_b exp(-k y), k = g/c0^2, with rho_b set so the mean
+/// density is rho0; rows sit where the cumulative mass per column reaches (j + 1/2) rho0 dx.
+pub fn row_heights(prm: &Params) -> Vec<f64> {
+    let g = match prm.body {
+        BodyForce::Gravity { g } => -g.y,
+        _ => 0.0,
+    };
+    let uniform = |j: usize| (j as f64 + 0.5) * prm.dx;
+    if g <= 0.0 || prm.c0 <= 0.0 {
+        return (0..prm.ny).map(uniform).collect();
+    }
+    let k = g / (prm.c0 * prm.c0);
+    let rho_b = prm.rho0 * prm.height * k / (1.0 - (-k * prm.height).exp());
+    (0..prm.ny)
+        .map(|j| {
+            let m = uniform(j) * prm.rho0;
+            -(1.0 - k * m / rho_b).ln() / k
+        })
+        .collect()
+}
 
 /// Every particle of the case (each rank makes them all and keeps its strip).
 pub fn initial_particles(prm: &Params) -> Particles {
@@ -15,9 +39,9 @@ pub fn initial_particles(prm: &Params) -> Particles {
         p.push(gid, kind, Vector::new(x, y), Vector::zeros(), prm.cp * t, t);
         gid += 1;
     };
-    for j in 0..prm.ny {
+    for y in row_heights(prm) {
         for i in 0..prm.nx {
-            add(&mut p, FLUID, (i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx, prm.t_init);
+            add(&mut p, FLUID, (i as f64 + 0.5) * dx, y, prm.t_init);
         }
     }
     let layers = prm.wall_layers as i64;

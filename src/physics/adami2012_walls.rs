@@ -69,7 +69,10 @@ pub fn wall_state(
         p.vel[i] = if has_fluid { -(sv / sw) * ratio } else { Vector::zeros() };
         match (eos, &mut p.p) {
             (Some(eos), Some(pr)) => {
-                let tw = p.temp.as_ref().map_or(0.0, |t| t[i]);
+                // An isothermal wall's own temperature, not its extrapolated ghost value, goes
+                // into the equation of state: the ghost value may leave the range where the
+                // modified EOS factor 1 + beta (T - T0) is positive.
+                let tw = group.temperature.or(p.temp.as_ref().map(|t| t[i])).unwrap_or(0.0);
                 let pw = if has_fluid { sp / sw } else { eos.pressure(mass * n0, tw) };
                 pr[i] = pw;
                 p.n[i] = eos.density(pw, tw) / mass;
