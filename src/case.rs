@@ -209,7 +209,7 @@ pub struct Flow {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Run {
-    /// Simulated end time (s); default one diffusion time L^2/a (or 100 L/U without heat).
+    /// Simulated end time (s); default two diffusion times 2 L^2/a (or 100 L/U without heat).
     pub end_time: Option<f64>,
     /// Step limit.
     pub max_steps: Option<u64>,
@@ -218,10 +218,10 @@ pub struct Run {
     /// Stop once steady (default true).
     #[serde(default = "yes")]
     pub stop_at_steady: bool,
-    /// Averaging window of the steady test (s); default 0.05 L^2/a.
+    /// Averaging window of the steady test (s); default 0.1 L^2/a.
     pub steady_window: Option<f64>,
     /// Largest relative change of window-averaged Nu and kinetic energy between consecutive
-    /// windows, over the last three windows, for steady state (default 5e-3).
+    /// windows, over the last three windows, for steady state (default 2e-3).
     #[serde(default = "default_steady_tolerance")]
     pub steady_tolerance: f64,
     /// Largest relative difference of hot- and cold-wall Nu for steady state (default 0.01).
@@ -233,7 +233,7 @@ fn yes() -> bool {
     true
 }
 fn default_steady_tolerance() -> f64 {
-    5e-3
+    2e-3
 }
 fn default_balance_tolerance() -> f64 {
     0.01

@@ -142,7 +142,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let halo_words = solver.domain.sum_count(solver.halo_words);
     let unit_v = prm.length / prm.alpha.max(1e-300);
     let summary = Summary {
-        title: String::new(),
+        title: prm.title.clone(),
         steps: solver.step,
         time: solver.time,
         wall_seconds,

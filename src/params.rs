@@ -34,7 +34,9 @@ impl WallGroup {
 /// Everything the solver needs, derived once from the case.
 #[derive(Debug, Clone, Serialize)]
 pub struct Params {
-    /// Box width and height (m).
+    /// Case title.
+    pub title: String,
+    /// Box width (m).
     pub width: f64,
     /// Box height (m).
     pub height: f64,
@@ -417,7 +419,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     let t_diff = if alpha > 0.0 { length * length / alpha } else { f64::INFINITY };
     let end_time = match run.end_time {
         Some(t) => positive("run.end_time", t)?,
-        None if t_diff.is_finite() => t_diff,
+        None if t_diff.is_finite() => 2.0 * t_diff,
         None if velocity_scale > 0.0 => 100.0 * length / velocity_scale,
         None => return Err(err("run.end_time", String::new(), "missing: no time scale to derive a default from".into())),
     };
@@ -427,12 +429,13 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     };
     let steady_window = match run.steady_window {
         Some(t) => positive("run.steady_window", t)?,
-        None => (0.05 * t_diff).min(end_time / 10.0),
+        None => (0.1 * t_diff).min(end_time / 10.0),
     };
     let steady_tolerance = positive("run.steady_tolerance", run.steady_tolerance)?;
     let balance_tolerance = positive("run.balance_tolerance", run.balance_tolerance)?;
 
     Ok(Params {
+        title: case.title.clone(),
         width,
         height,
         nx: r.nx,
