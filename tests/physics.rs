@@ -236,3 +236,51 @@ fn stokes_limit_cavity_matches_the_clamped_plate() {
     let plate = 0.00126532 * 100.0;
     assert!((psi / plate - 1.0).abs() < 0.03, "psi at the centre {psi}, clamped plate {plate}");
 }
+
+/// The viscous sum, scaled by the lattice Laplacian constant, is exact for the parabolic
+/// profile u = 4 y (1 - y) on the initial lattice away from the walls: nu u'' = -8 nu. (The
+/// first row next to a wall is off by about 30%: the linear wall extrapolation misses the
+/// curvature.)
+#[test]
+fn viscous_force_of_a_parabolic_profile_is_exact_on_the_lattice() {
+    let prm = params(
+        r#"
+        [geometry]
+        width = 2.0
+        height = 1.0
+        [resolution]
+        nx = 60
+        [fluid]
+        density = 1.0
+        viscosity = 0.1
+        [walls.bottom]
+        [walls.top]
+        [flow]
+        buoyancy = "none"
+        sound_speed = 10.0
+        [run]
+        end_time = 1.0
+        "#,
+    );
+    let mut p = initial_particles(&prm);
+    for i in 0..p.len() {
+        if p.kind[i] == FLUID {
+            let y = p.pos[i].y;
+            p.vel[i] = Vector::new(4.0 * y * (1.0 - y), 0.0);
+        }
+    }
+    let s = Solver::new(prm, p, SerialDomain).unwrap();
+    let acc = s.p.acc.as_ref().unwrap();
+    let support = s.prm.support;
+    let mut checked = 0;
+    for i in 0..s.p.n_owned {
+        let r = s.p.pos[i];
+        // Away from the open ends (free surfaces) and from the walls.
+        if s.p.kind[i] == FLUID && (r.x - 1.0).abs() < 0.5 && r.y > support && r.y < 1.0 - support {
+            assert!((acc[i].x / (-8.0 * 0.1) - 1.0).abs() < 1e-9, "a_x = {} at {r:?}", acc[i].x);
+            assert!(acc[i].y.abs() < 1e-9, "a_y = {} at {r:?}", acc[i].y);
+            checked += 1;
+        }
+    }
+    assert!(checked > 500);
+}
