@@ -20,6 +20,9 @@ pub trait Kernel: Copy + Send + Sync + 'static {
     fn w(&self, r: f64) -> f64;
     /// dW/dr in 1/m^(DIM+1); non-positive.
     fn dw_dr(&self, r: f64) -> f64;
+    /// W(r) and F(r) = (dW/dr)/r together (F in 1/m^(DIM+2), finite at r = 0), for the pair
+    /// lists: grad_i W_ij = F_ij r_ij.
+    fn w_and_f(&self, r: f64) -> (f64, f64);
 }
 
 /// Kernels a case can name.
@@ -55,6 +58,7 @@ macro_rules! with_kernel {
 #[derive(Debug, Clone, Copy)]
 pub struct WendlandC2 {
     h: f64,
+    inv_h: f64,
     norm: f64,
 }
 
@@ -70,7 +74,7 @@ fn normalisation(sigma_2d: f64, sigma_3d: f64, h: f64) -> f64 {
 
 impl Kernel for WendlandC2 {
     fn new(h: f64) -> Self {
-        Self { h, norm: normalisation(7.0 / (4.0 * pi()), 21.0 / (16.0 * pi()), h) }
+        Self { h, inv_h: 1.0 / h, norm: normalisation(7.0 / (4.0 * pi()), 21.0 / (16.0 * pi()), h) }
     }
     fn support_factor() -> f64 {
         2.0
@@ -96,6 +100,17 @@ impl Kernel for WendlandC2 {
         let t = 1.0 - 0.5 * q;
         -5.0 * q * t * t * t * self.norm / self.h
     }
+    #[inline(always)]
+    fn w_and_f(&self, r: f64) -> (f64, f64) {
+        let q = r * self.inv_h;
+        if q >= 2.0 {
+            return (0.0, 0.0);
+        }
+        let t = 1.0 - 0.5 * q;
+        let t3 = t * t * t;
+        // (dW/dr)/r = -5 q t^3 norm/(h r) = -5 t^3 norm/h^2.
+        (self.norm * t3 * t * (2.0 * q + 1.0), -5.0 * t3 * self.norm * self.inv_h * self.inv_h)
+    }
 }
 
 /// Cubic B-spline: W = sigma/h^d {1 - 3/2 q^2 + 3/4 q^3 (q < 1); 1/4 (2 - q)^3 (1 <= q < 2)};
@@ -103,12 +118,13 @@ impl Kernel for WendlandC2 {
 #[derive(Debug, Clone, Copy)]
 pub struct CubicSpline {
     h: f64,
+    inv_h: f64,
     norm: f64,
 }
 
 impl Kernel for CubicSpline {
     fn new(h: f64) -> Self {
-        Self { h, norm: normalisation(10.0 / (7.0 * pi()), 1.0 / pi(), h) }
+        Self { h, inv_h: 1.0 / h, norm: normalisation(10.0 / (7.0 * pi()), 1.0 / pi(), h) }
     }
     fn support_factor() -> f64 {
         2.0
@@ -140,6 +156,20 @@ impl Kernel for CubicSpline {
             0.0
         };
         self.norm * dq / self.h
+    }
+    #[inline(always)]
+    fn w_and_f(&self, r: f64) -> (f64, f64) {
+        let q = r * self.inv_h;
+        let c = self.norm * self.inv_h * self.inv_h;
+        if q < 1.0 {
+            // (dW/dr)/r = norm (-3 q + 9/4 q^2)/(h r) = norm (-3 + 9/4 q)/h^2.
+            (self.norm * (1.0 - 1.5 * q * q + 0.75 * q * q * q), c * (-3.0 + 2.25 * q))
+        } else if q < 2.0 {
+            let t = 2.0 - q;
+            (self.norm * 0.25 * t * t * t, -0.75 * t * t * c / q)
+        } else {
+            (0.0, 0.0)
+        }
     }
 }
 
@@ -192,6 +222,23 @@ mod tests {
             let fd = (k.w(r + 1e-6) - k.w(r - 1e-6)) / 2e-6;
             assert!((fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()), "r={r}: {fd} vs {}", k.dw_dr(r));
         }
+    }
+
+    /// The fused evaluation agrees with W and (dW/dr)/r.
+    fn fused<K: Kernel>() {
+        let k = K::new(0.7);
+        for i in 1..150 {
+            let r = i as f64 * 0.01;
+            let (w, f) = k.w_and_f(r);
+            assert!((w - k.w(r)).abs() <= 1e-12 * k.w(0.0), "W at r={r}");
+            assert!((f - k.dw_dr(r) / r).abs() <= 1e-12 * (1.0 + f.abs()), "F at r={r}");
+        }
+    }
+
+    #[test]
+    fn fused_evaluation_matches() {
+        fused::<WendlandC2>();
+        fused::<CubicSpline>();
     }
 
     #[test]

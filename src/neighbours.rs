@@ -25,7 +25,7 @@ impl Neighbours {
         &self.list[self.start[i]..self.start[i + 1]]
     }
 
-    /// Pair entries of owned particle `i`: (neighbour index, W_ij, F_ij); F is 0 for the self pair.
+    /// Pair entries of owned particle `i`: (neighbour index, W_ij, F_ij); the self pair has r_ij = 0, so every F_ij r_ij term vanishes.
     #[inline]
     pub fn pairs_of(&self, i: usize) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
         let r = self.start[i]..self.start[i + 1];
@@ -101,10 +101,10 @@ impl Neighbours {
                 for &j in &sorted[cell_start[l]..cell_start[l + 1]] {
                     let d2 = (pos[i] - pos[j as usize]).norm_squared();
                     if d2 < r2 {
-                        let d = d2.sqrt();
+                        let (wk, fk) = kernel.w_and_f(d2.sqrt());
                         list.push(j);
-                        w.push(kernel.w(d));
-                        f.push(if d > 0.0 { kernel.dw_dr(d) / d } else { 0.0 });
+                        w.push(wk);
+                        f.push(fk);
                     }
                 }
             }
