@@ -29,7 +29,7 @@ for case in cases:
     r = s.get("reference") or {}
     err = lambda got, key: 100.0 * (got / r[key] - 1.0) if key in r else float("nan")
     rows.append({
-        "case": pathlib.Path(case).stem, "Ra": s["rayleigh"], "fluid_particles": s["fluid_particles"],
+        "case": pathlib.Path(case).stem, "Ra": f"{s['rayleigh']:.0e}", "fluid_particles": s["fluid_particles"],
         "ranks": s["ranks"], "steps": s["steps"], "steady": s["steady"], "wall_s": round(s["wall_seconds"], 1),
         "Nu_hot": round(s["nu_hot"], 4), "Nu_err_%": round(err(s["nu_hot"], "nu"), 2),
         "u_max": round(s["u_max"], 3), "u_err_%": round(err(s["u_max"], "u_max"), 2), "y_u_max": round(s["y_u_max"], 4),

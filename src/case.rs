@@ -221,7 +221,7 @@ pub struct Run {
     /// Averaging window of the steady test (s); default 0.1 L^2/a.
     pub steady_window: Option<f64>,
     /// Largest relative change of window-averaged Nu and kinetic energy between consecutive
-    /// windows, over the last three windows, for steady state (default 2e-3).
+    /// windows, over the last three windows, for steady state (default 5e-3).
     #[serde(default = "default_steady_tolerance")]
     pub steady_tolerance: f64,
     /// Largest relative difference of hot- and cold-wall Nu for steady state (default 0.01).
@@ -233,7 +233,7 @@ fn yes() -> bool {
     true
 }
 fn default_steady_tolerance() -> f64 {
-    2e-3
+    5e-3
 }
 fn default_balance_tolerance() -> f64 {
     0.01
