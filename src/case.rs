@@ -199,6 +199,10 @@ pub struct Flow {
     /// Background pressure p_b as a fraction of rho0 c0^2 (default 0).
     #[serde(default)]
     pub background_pressure: f64,
+    /// Reference density rho0 of the equation of state (kg/m^3); default `fluid.density`, the
+    /// mean density the particles are filled with. Below it the fluid is compressed everywhere,
+    /// which the modified EOS needs for buoyancy of one sign at all depths.
+    pub eos_density: Option<f64>,
     /// Particle shifting coefficient A (Lind et al. 2012 with the step size of Skillen et al.
     /// 2013): particles drift by an extra -A h |v| dt grad C. 0 (default) is off.
     #[serde(default)]

@@ -28,6 +28,13 @@ pub fn describe(case: &Case, prm: &Params) -> String {
         if prm.flow {
             writeln!(s, "sound speed c0 = {:.6e} m/s (Mach {:.3} at the velocity scale)", prm.c0, prm.velocity_scale / prm.c0)?;
         }
+        if let Some(crate::physics::EquationOfState::Modified { rho0, beta, .. }) = prm.eos {
+            // At fixed p, rho - rho0 scales with 1/(1 + beta (T - T0)): an effective expansion
+            // beta (rho - rho0)/rho, with rho the local density (mean: the fill density).
+            let b_eff = beta * (1.0 - rho0 / prm.rho0);
+            let ra_eff = if prm.nu > 0.0 && prm.alpha > 0.0 { prm.gravity * b_eff * prm.delta_t * prm.length.powi(3) / (prm.nu * prm.alpha) } else { 0.0 };
+            writeln!(s, "modified EOS: effective expansion beta_eos (1 - rho0_eos/rho) = {b_eff:.4e} 1/K at the mean density, effective Ra = {ra_eff:.4e} (varies with depth as rho - rho0_eos; hydrostatic compression g H/c0^2 = {:.3})", prm.gravity * prm.height / (prm.c0 * prm.c0))?;
+        }
         let c0 = if prm.flow { prm.c0 } else { 0.0 };
         let nu = if prm.flow { prm.nu } else { 0.0 };
         let a = if prm.thermal { prm.alpha } else { 0.0 };

@@ -376,6 +376,10 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
             return Err(err("flow.background_pressure", pb.to_string(), "is a fraction of rho0 c0^2 in [0, 10]".into()));
         }
         let pb = pb * rho0 * c0 * c0;
+        let rho_eos = match fl.eos_density {
+            Some(r) => positive("flow.eos_density", r)?,
+            None => rho0,
+        };
         shifting = fl.shifting;
         if !(0.0..=10.0).contains(&shifting) {
             return Err(err("flow.shifting", shifting.to_string(), "must lie in [0, 10] (0 is off)".into()));
@@ -388,7 +392,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                 if fl.eos_beta.is_some() {
                     return Err(err("flow.eos_beta", String::new(), "belongs to buoyancy = \"modified_eos\"".into()));
                 }
-                eos = Some(EquationOfState::Linear { rho0, c0, pb });
+                eos = Some(EquationOfState::Linear { rho0: rho_eos, c0, pb });
                 body = BodyForce::Boussinesq { g, beta, t0: t_ref };
             }
             Buoyancy::ModifiedEos => {
@@ -405,11 +409,11 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                         ));
                     }
                 }
-                eos = Some(EquationOfState::Modified { rho0, c0, pb, beta: b, t0: t_ref });
+                eos = Some(EquationOfState::Modified { rho0: rho_eos, c0, pb, beta: b, t0: t_ref });
                 body = if gravity > 0.0 { BodyForce::Gravity { g } } else { BodyForce::None };
             }
             Buoyancy::None => {
-                eos = Some(EquationOfState::Linear { rho0, c0, pb });
+                eos = Some(EquationOfState::Linear { rho0: rho_eos, c0, pb });
                 body = if gravity > 0.0 { BodyForce::Gravity { g } } else { BodyForce::None };
             }
         }
