@@ -106,8 +106,7 @@ impl Stage for Walls {
         &[Field::NumberDensity, Field::Pressure, Field::Temperature, Field::Velocity]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        let prm = &self.prm;
-        physics::adami2012_walls::wall_state(p, nb, prm.eos.as_ref(), &prm.body, &prm.walls, prm.mass, prm.n0, physics::eta2(prm.h));
+        physics::adami2012_walls::wall_state(p, nb, &self.prm);
     }
 }
 

@@ -14,22 +14,15 @@
 
 use crate::math::Vector;
 use crate::neighbours::Neighbours;
-use crate::params::WallGroup;
+use crate::params::Params;
 use crate::particles::{Particles, FLUID};
-use crate::physics::{BodyForce, EquationOfState};
 
-/// Set pressure, number density, velocity and temperature of the owned wall particles.
-/// `mass` is the particle mass, `n0` the number density used where no fluid is near.
-pub fn wall_state(
-    p: &mut Particles,
-    nb: &Neighbours,
-    eos: Option<&EquationOfState>,
-    body: &BodyForce,
-    walls: &[WallGroup],
-    mass: f64,
-    n0: f64,
-    eta2: f64,
-) {
+/// Set pressure, number density, velocity and temperature of the owned wall particles from
+/// the case's equation of state, body force and wall groups; `prm.n0` is the number density
+/// used where no fluid is near.
+pub fn wall_state(p: &mut Particles, nb: &Neighbours, prm: &Params) {
+    let (eos, body, walls, mass, n0) = (prm.eos.as_ref(), &prm.body, &prm.walls, prm.mass, prm.n0);
+    let eta2 = crate::physics::eta2(prm.h);
     for i in 0..p.n_owned {
         if p.kind[i] == FLUID {
             continue;
