@@ -50,6 +50,19 @@ fn check_accepts_every_shipped_case() {
     }
 }
 
+#[test]
+fn every_shipped_case_runs_a_few_steps_on_two_ranks() {
+    for entry in std::fs::read_dir(root().join("cases")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let dir = tmp("case");
+            let out = mpirun(2, &["run", path.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "5"]);
+            assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+            assert_eq!(summary(&dir)["steps"], 5, "{}", path.display());
+        }
+    }
+}
+
 fn check_error(case_text: &str) -> String {
     let dir = tmp("bad");
     std::fs::create_dir_all(&dir).unwrap();
