@@ -202,8 +202,8 @@ pub struct Flow {
     /// mean density the particles are filled with. Below it the fluid is compressed everywhere,
     /// which the modified EOS needs for buoyancy of one sign at all depths.
     pub eos_density: Option<f64>,
-    /// Particle shifting coefficient A (Lind et al. 2012 with the step size of Skillen et al.
-    /// 2013): particles drift by an extra -A h |v| dt grad C. 0 (default) is off.
+    /// Particle shifting coefficient A (Lind et al. 2012, step as in Skillen et al. 2013 and
+    /// Sun et al. 2017): particles drift by an extra -A h |v|max dt grad C. 0 (default) is off.
     #[serde(default)]
     pub shifting: f64,
 }

@@ -32,7 +32,7 @@ pub enum Field {
     EnergyRate,
     /// Temperature T = U/c_p (K).
     Temperature,
-    /// Particle shifting velocity (m/s), added to the drift.
+    /// Particle shifting direction -A h grad C (1): the drift adds it times |v|max dt.
     Shift,
 }
 
@@ -50,7 +50,7 @@ impl Field {
             Field::Energy => "internal_energy",
             Field::EnergyRate => "internal_energy_rate",
             Field::Temperature => "temperature",
-            Field::Shift => "shifting_velocity",
+            Field::Shift => "shifting_direction",
         }
     }
     /// Units of the field, as written to the output.
@@ -65,7 +65,7 @@ impl Field {
             Field::Energy => "J/kg",
             Field::EnergyRate => "W/kg",
             Field::Temperature => "K",
-            Field::Shift => "m/s",
+            Field::Shift => "1",
         }
     }
 }
@@ -179,7 +179,7 @@ pub struct Particles {
     pub energy_rate: Option<Vec<f64>>,
     /// Temperature (K), present when heat is transported.
     pub temp: Option<Vec<f64>>,
-    /// Shifting velocity (m/s), present with particle shifting.
+    /// Shifting direction -A h grad C (1), present with particle shifting.
     pub shift: Option<Vec<Vector>>,
 }
 

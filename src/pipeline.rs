@@ -63,7 +63,7 @@ impl Stage for Shifting {
         &[Field::Shift]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::lind2012_shifting::shifting_velocity(p, nb, self.a, self.h, self.w_dx);
+        physics::lind2012_shifting::shifting_direction(p, nb, self.a, self.h, self.w_dx);
     }
 }
 

@@ -42,6 +42,8 @@ pub struct Solver<D: Domain> {
     pub step: u64,
     /// Next time step (s).
     pub dt: f64,
+    /// Largest fluid speed at the last time-step evaluation, all ranks (m/s).
+    v_max: f64,
     report: StepReport,
     /// Integrals over the current window: wall heat (per group) dt, kinetic energy dt.
     window_heat: Vec<ExactSum>,
@@ -78,6 +80,7 @@ impl<D: Domain> Solver<D> {
             time: 0.0,
             step: 0,
             dt: 0.0,
+            v_max: 0.0,
             window_start: 0.0,
             windows: Vec::new(),
             t_exchange: Duration::ZERO,
@@ -86,7 +89,7 @@ impl<D: Domain> Solver<D> {
             halo_words: 0,
         };
         s.compute_rates()?;
-        s.dt = s.time_step();
+        (s.dt, s.v_max) = s.time_step();
         Ok(s)
     }
 
@@ -113,14 +116,14 @@ impl<D: Domain> Solver<D> {
         Ok(())
     }
 
-    /// The global time step from the four limits.
-    fn time_step(&self) -> f64 {
+    /// The global time step from the four limits, and the global largest speed.
+    fn time_step(&self) -> (f64, f64) {
         let (v, a) = timestep::local_maxima(&self.p);
         let (v, a) = (self.domain.max(v), self.domain.max(a));
         let c0 = if self.prm.flow { self.prm.c0 } else { 0.0 };
         let nu = if self.prm.flow { self.prm.nu } else { 0.0 };
         let alpha = if self.prm.thermal { self.prm.alpha } else { 0.0 };
-        timestep::limits(self.prm.h, c0, nu, alpha, v, a).into_iter().fold(f64::INFINITY, f64::min)
+        (timestep::limits(self.prm.h, c0, nu, alpha, v, a).into_iter().fold(f64::INFINITY, f64::min), v)
     }
 
     /// Half kick of velocity and internal energy of the owned fluid, T = U/c_p (eq. 15).
@@ -147,11 +150,12 @@ impl<D: Domain> Solver<D> {
         self.kick(0.5 * dt);
         if self.prm.flow {
             let (lo, hi) = (self.prm.origin(), self.prm.far_corner());
+            let shift_scale = self.v_max * dt;
             let p = &mut self.p;
             for i in 0..p.n_owned {
                 if p.kind[i] == FLUID {
-                    let v = p.vel[i] + p.shift.as_ref().map_or(Vector::zeros(), |s| s[i]);
-                    p.pos[i] += v * dt;
+                    let v = p.vel[i];
+                    p.pos[i] += v * dt + p.shift.as_ref().map_or(Vector::zeros(), |s| s[i] * shift_scale);
                     let x = p.pos[i];
                     anyhow::ensure!(
                         x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]),
@@ -172,7 +176,7 @@ impl<D: Domain> Solver<D> {
         self.time += dt;
         self.step += 1;
         self.accumulate(dt);
-        self.dt = self.time_step();
+        (self.dt, self.v_max) = self.time_step();
         Ok(())
     }
 
