@@ -82,7 +82,8 @@ pub struct Resolution {
     /// Smoothing length over spacing, h/dx (default 1.3).
     #[serde(default = "default_h_factor")]
     pub h_factor: f64,
-    /// Smoothing kernel: "wendland_c2" (default) or "cubic_spline".
+    /// Smoothing kernel: "wendland_c2" (default), "cubic_spline", "wendland_c4" (support 2h) or
+    /// "quintic_spline" (support 3h).
     #[serde(default = "default_kernel")]
     pub kernel: KernelKind,
     /// Wall particle layers; default enough to fill the kernel support.
@@ -144,7 +145,7 @@ pub enum WallThermal {
     Isothermal,
 }
 
-/// One wall: no-slip, fixed.
+/// One wall: no-slip, at rest or sliding along itself.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Wall {
@@ -153,6 +154,9 @@ pub struct Wall {
     pub thermal: WallThermal,
     /// Wall temperature (K), for isothermal walls.
     pub temperature: Option<f64>,
+    /// Velocity [u, v] of the wall surface (m/s), tangential to it (a moving lid); the wall
+    /// particles stay in place. Default at rest.
+    pub velocity: Option<Vec<f64>>,
 }
 
 fn default_wall_thermal() -> WallThermal {
@@ -177,6 +181,9 @@ pub enum Buoyancy {
     Boussinesq,
     /// Gravity applied, buoyancy from p = c0^2 (rho - rho0)(1 + beta_eos (T - T0)) (eq. 20).
     ModifiedEos,
+    /// Gravity applied, buoyancy from p = c0^2 (rho - rho0 (1 - beta (T - T0))): the reference
+    /// density falls with temperature, valid also for large beta dT.
+    ThermalExpansion,
     /// No thermal coupling; gravity applied if non-zero.
     None,
 }
@@ -188,12 +195,12 @@ pub struct Flow {
     /// Gravitational acceleration magnitude along -y (m/s^2).
     #[serde(default)]
     pub gravity: f64,
-    /// "boussinesq", "modified_eos" or "none".
+    /// "boussinesq", "modified_eos", "thermal_expansion" or "none".
     pub buoyancy: Buoyancy,
     /// Tuning parameter beta_eos of the modified EOS (1/K).
     pub eos_beta: Option<f64>,
-    /// Artificial sound speed c0 (m/s); default 10 x (0.3 U) with U = sqrt(g beta dT L), and
-    /// at least 10 sqrt(g H) when gravity is applied.
+    /// Artificial sound speed c0 (m/s); default 10 x the larger of 0.3 sqrt(g beta dT L) and
+    /// the fastest wall speed, and at least 10 sqrt(g H) when gravity is applied.
     pub sound_speed: Option<f64>,
     /// Background pressure p_b as a fraction of rho0 c0^2 (default 0).
     #[serde(default)]

@@ -19,13 +19,17 @@ pub fn describe(case: &Case, prm: &Params) -> String {
         writeln!(s, "particles: {} ({} fluid {} x {}, {} wall in {} layers)", p.len(), fluid, prm.nx, prm.ny, p.len() - fluid, prm.wall_layers)?;
         writeln!(s, "spacing dx = {:.6e} m, h = {:.6e} m, support = {:.6e} m, kernel {:?}", prm.dx, prm.h, prm.support, prm.kernel)?;
         writeln!(s, "particle mass = {:.6e} kg per unit depth, lattice number density = {:.6e} 1/m^2", prm.mass, prm.n0)?;
-        writeln!(s, "fluid: rho0 = {} kg/m^3, mu = {:.6e} Pa s, k = {:.6e} W/(m K), c_p = {} J/(kg K), beta = {:.6e} 1/K", prm.rho0, prm.mu, prm.k, prm.cp, prm.beta)?;
-        writeln!(s, "       nu = {:.6e} m^2/s, a = {:.6e} m^2/s", prm.nu, prm.alpha)?;
-        writeln!(s, "groups: Ra = {:.6e}, Pr = {:.6}, L = {} m, dT = {} K, g = {} m/s^2", prm.rayleigh, prm.prandtl, prm.length, prm.delta_t, prm.gravity)?;
-        if prm.velocity_scale > 0.0 {
-            writeln!(s, "velocity scale sqrt(g beta dT L) = {:.6e} m/s; benchmark unit a/L = {:.6e} m/s", prm.velocity_scale, prm.alpha / prm.length)?;
+        writeln!(s, "fluid: rho0 = {} kg/m^3, mu = {:.6e} Pa s, nu = {:.6e} m^2/s", prm.rho0, prm.mu, prm.nu)?;
+        if prm.thermal {
+            writeln!(s, "       k = {:.6e} W/(m K), c_p = {} J/(kg K), a = {:.6e} m^2/s, beta = {:.6e} 1/K", prm.k, prm.cp, prm.alpha, prm.beta)?;
+            writeln!(s, "groups: Ra = {:.6e}, Pr = {:.6}, L = {} m, dT = {} K, g = {} m/s^2", prm.rayleigh, prm.prandtl, prm.length, prm.delta_t, prm.gravity)?;
+        }
+        if prm.wall_speed > 0.0 && prm.nu > 0.0 {
+            writeln!(s, "groups: Re = U L/nu = {:.6e} with the wall speed U = {} m/s, L = {} m", prm.wall_speed * prm.length / prm.nu, prm.wall_speed, prm.length)?;
         }
         if prm.flow {
+            let unit = if prm.alpha > 0.0 { format!("; benchmark unit a/L = {:.6e} m/s", prm.alpha / prm.length) } else { String::new() };
+            writeln!(s, "velocity scale {:.6e} m/s (the larger of sqrt(g beta dT L) and the wall speed){unit}", prm.velocity_scale)?;
             writeln!(s, "sound speed c0 = {:.6e} m/s (Mach {:.3} at the velocity scale)", prm.c0, prm.velocity_scale / prm.c0)?;
         }
         if let Some(crate::physics::EquationOfState::Modified { rho0, beta, .. }) = prm.eos {
@@ -34,6 +38,9 @@ pub fn describe(case: &Case, prm: &Params) -> String {
             let b_eff = beta * (1.0 - rho0 / prm.rho0);
             let ra_eff = if prm.nu > 0.0 && prm.alpha > 0.0 { prm.gravity * b_eff * prm.delta_t * prm.length.powi(3) / (prm.nu * prm.alpha) } else { 0.0 };
             writeln!(s, "modified EOS: effective expansion beta_eos (1 - rho0_eos/rho) = {b_eff:.4e} 1/K at the mean density, effective Ra = {ra_eff:.4e} (varies with depth as rho - rho0_eos; hydrostatic compression g H/c0^2 = {:.3})", prm.gravity * prm.height / (prm.c0 * prm.c0))?;
+        }
+        if let Some(crate::physics::EquationOfState::ThermalExpansion { beta, .. }) = prm.eos {
+            writeln!(s, "thermal-expansion EOS: beta dT = {:.4} (Boussinesq needs beta dT << 1), hydrostatic compression g H/c0^2 = {:.3}", beta * prm.delta_t, prm.gravity * prm.height / (prm.c0 * prm.c0))?;
         }
         let c0 = if prm.flow { prm.c0 } else { 0.0 };
         let nu = if prm.flow { prm.nu } else { 0.0 };
@@ -45,9 +52,14 @@ pub fn describe(case: &Case, prm: &Params) -> String {
             prm.end_time, prm.end_time / dt, dt, prm.output_interval, prm.steady_window,
             if prm.stop_at_steady { ", stops when steady" } else { "" })?;
         writeln!(s, "walls: {}", if prm.walls.is_empty() { "none".to_string() } else {
-            prm.walls.iter().map(|w| match w.temperature {
-                Some(t) => format!("{} isothermal {t} K", w.side),
-                None => format!("{} adiabatic", w.side),
+            prm.walls.iter().map(|w| {
+                let thermal = match w.temperature {
+                    Some(t) => format!(" isothermal {t} K"),
+                    None if prm.thermal => " adiabatic".to_string(),
+                    None => String::new(),
+                };
+                let motion = if w.velocity.norm() > 0.0 { format!(" sliding at {:?} m/s", w.velocity.as_slice()) } else { " at rest".to_string() };
+                format!("{}{thermal}{motion}", w.side)
             }).collect::<Vec<_>>().join(", ")
         })?;
         writeln!(s, "active effects: {}", prm.effects().join(", "))?;

@@ -1,7 +1,7 @@
 //! `thermosph run`: set up, decompose into strips, integrate to steady state or the end time,
 //! write snapshots and `summary.json`, and print the result next to the benchmark.
 
-use crate::benchmark::{centre_line_maxima, reference_for, CentreLineMaxima, Reference};
+use crate::benchmark::{centre_line_maxima, lid_driven_errors, reference_for, CentreLineMaxima, LidDrivenErrors, Reference};
 use crate::domain::{Domain, MpiDomain};
 use crate::math::{Vector, DIM};
 use crate::output::SnapshotWriter;
@@ -44,11 +44,11 @@ pub struct Summary {
     pub nu_hot: f64,
     /// Nu of the cold wall.
     pub nu_cold: f64,
-    /// Maximum u on x = 1/2 (a/L).
+    /// Maximum u on x = 1/2 (a/L with heat; in units of the velocity scale without).
     pub u_max: f64,
     /// Its height (L).
     pub y_u_max: f64,
-    /// Maximum v on y = 1/2 (a/L).
+    /// Maximum v on y = 1/2 (as u_max).
     pub v_max: f64,
     /// Its position (L).
     pub x_v_max: f64,
@@ -56,6 +56,9 @@ pub struct Summary {
     pub particle_updates_per_second: f64,
     /// de Vahl Davis's values for this Ra, if tabulated.
     pub reference: Option<Reference>,
+    /// Lid-driven cavity (only the top wall moving, no heat) at Re = 100: centre-line errors
+    /// against Ghia et al. (1982).
+    pub lid_driven: Option<LidDrivenErrors>,
     /// Wall seconds per stage on rank 0 (the physics stages, halo exchange, neighbour search,
     /// integration).
     pub stage_seconds: BTreeMap<String, f64>,
@@ -126,7 +129,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         }
     }
     let gathered = solver.domain.gather_root(&words);
-    let maxima = if rank == 0 { fluid_maxima(&prm, &gathered) } else { CentreLineMaxima::default() };
+    let (maxima, lid_driven) = if rank == 0 { centre_lines(&prm, &gathered) } else { (CentreLineMaxima::default(), None) };
 
     let last = solver.windows.last().copied().unwrap_or_default();
     let mut stage_seconds: BTreeMap<String, f64> = solver
@@ -140,7 +143,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     stage_seconds.insert("neighbour_search".into(), solver.t_neighbours.as_secs_f64());
     stage_seconds.insert("integration".into(), solver.t_integrate.as_secs_f64());
     let halo_words = solver.domain.sum_count(solver.halo_words);
-    let unit_v = prm.length / prm.alpha.max(1e-300);
+    // de Vahl Davis's unit a/L with heat; the velocity scale (e.g. the lid speed) without.
+    let unit_v = if prm.alpha > 0.0 { prm.length / prm.alpha } else { 1.0 / prm.velocity_scale.max(1e-300) };
     let summary = Summary {
         title: prm.title.clone(),
         steps: solver.step,
@@ -160,6 +164,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         x_v_max: maxima.x_v_max / prm.length,
         particle_updates_per_second: fluid as f64 * solver.step as f64 / wall_seconds.max(1e-9),
         reference: reference_for(prm.rayleigh, prm.prandtl),
+        lid_driven,
         stage_seconds,
         halo_bytes_per_step: 8.0 * halo_words as f64 / solver.step.max(1) as f64,
         history: solver.windows.clone(),
@@ -170,13 +175,23 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     Ok(summary)
 }
 
-fn fluid_maxima(prm: &Params, gathered: &[f64]) -> CentreLineMaxima {
+/// Centre-line maxima, and the lid-driven comparison when the scene is one, from gathered
+/// (gid, position, velocity) records.
+fn centre_lines(prm: &Params, gathered: &[f64]) -> (CentreLineMaxima, Option<LidDrivenErrors>) {
     let w = 1 + 2 * DIM;
     let mut recs: Vec<&[f64]> = gathered.chunks_exact(w).collect();
     recs.sort_by_key(|r| r[0].to_bits());
     let pos: Vec<Vector> = recs.iter().map(|r| Vector::from_column_slice(&r[1..1 + DIM])).collect();
     let vel: Vec<Vector> = recs.iter().map(|r| Vector::from_column_slice(&r[1 + DIM..1 + 2 * DIM])).collect();
-    crate::with_kernel!(prm.kernel, prm.h, k => centre_line_maxima(&k, &pos, &vel, prm.width, prm.height, 400))
+    let moving: Vec<_> = prm.walls.iter().filter(|w| w.velocity.norm() > 0.0).collect();
+    let lid = match moving.as_slice() {
+        [top] if top.side == "top" && top.velocity.x > 0.0 && !prm.thermal && prm.width == prm.height && prm.nu > 0.0 => Some(top.velocity.x),
+        _ => None,
+    };
+    crate::with_kernel!(prm.kernel, prm.h, k => (
+        centre_line_maxima(&k, &pos, &vel, prm.width, prm.height, 400),
+        lid.and_then(|u| lid_driven_errors(&k, &pos, &vel, prm.width, u, u * prm.width / prm.nu)),
+    ))
 }
 
 fn write_json(path: &Path, s: &Summary) -> Result<()> {
@@ -192,6 +207,14 @@ pub fn report(s: &Summary) -> String {
         "steps {}  time {:.6e} s  wall {:.1} s  ranks {}  particles {}  steady {}\n",
         s.steps, s.time, s.wall_seconds, s.ranks, s.particles, s.steady
     );
+    if let Some(l) = s.lid_driven {
+        out += &format!("lid-driven cavity Re = {:.1}: RMS centre-line error against Ghia et al. 1982: u {:.4}, v {:.4} (lid speed units)\n", l.reynolds, l.l2_u, l.l2_v);
+    }
+    if s.rayleigh == 0.0 {
+        out += &format!("u_max {:.4} at y {:.4}, v_max {:.4} at x {:.4} (velocity-scale units)\n", s.u_max, s.y_u_max, s.v_max, s.x_v_max);
+        out += &format!("particle updates per second: {:.3e}\n", s.particle_updates_per_second);
+        return out;
+    }
     out += &format!("Ra = {:.4e}  Pr = {:.4}\n", s.rayleigh, s.prandtl);
     out += "               thermosph   de Vahl Davis   error\n";
     let row = |name: &str, got: f64, want: Option<f64>| match want {

@@ -33,6 +33,10 @@ pub enum KernelKind {
     WendlandC2,
     /// Monaghan & Lattanzio (1985) cubic B-spline, support 2h.
     CubicSpline,
+    /// Wendland (1995) C4, support 2h.
+    WendlandC4,
+    /// Morris (1997) quintic B-spline, support 3h.
+    QuinticSpline,
 }
 
 /// Evaluate `$body` with `$k` bound to the kernel of kind `$kind` and smoothing length `$h`
@@ -47,6 +51,14 @@ macro_rules! with_kernel {
             }
             $crate::kernel::KernelKind::CubicSpline => {
                 let $k = <$crate::kernel::CubicSpline as $crate::kernel::Kernel>::new($h);
+                $body
+            }
+            $crate::kernel::KernelKind::WendlandC4 => {
+                let $k = <$crate::kernel::WendlandC4 as $crate::kernel::Kernel>::new($h);
+                $body
+            }
+            $crate::kernel::KernelKind::QuinticSpline => {
+                let $k = <$crate::kernel::QuinticSpline as $crate::kernel::Kernel>::new($h);
                 $body
             }
         }
@@ -173,6 +185,103 @@ impl Kernel for CubicSpline {
     }
 }
 
+/// Wendland C4: W = sigma/h^d (1 - q/2)^6 (35/12 q^2 + 3 q + 1), q = r/h < 2;
+/// sigma = 9/(4 pi) in 2-D, 495/(256 pi) in 3-D (Dehnen & Aly 2012, Table 1 rescaled to support 2h).
+#[derive(Debug, Clone, Copy)]
+pub struct WendlandC4 {
+    h: f64,
+    inv_h: f64,
+    norm: f64,
+}
+
+impl Kernel for WendlandC4 {
+    fn new(h: f64) -> Self {
+        Self { h, inv_h: 1.0 / h, norm: normalisation(9.0 / (4.0 * pi()), 495.0 / (256.0 * pi()), h) }
+    }
+    fn support_factor() -> f64 {
+        2.0
+    }
+    fn h(&self) -> f64 {
+        self.h
+    }
+    #[inline(always)]
+    fn w(&self, r: f64) -> f64 {
+        self.w_and_f(r).0
+    }
+    #[inline(always)]
+    fn dw_dr(&self, r: f64) -> f64 {
+        r * self.w_and_f(r).1
+    }
+    #[inline(always)]
+    fn w_and_f(&self, r: f64) -> (f64, f64) {
+        let q = r * self.inv_h;
+        if q >= 2.0 {
+            return (0.0, 0.0);
+        }
+        let t = 1.0 - 0.5 * q;
+        let t5 = t * t * t * t * t;
+        // dW/dr = -(14/3) norm q t^5 (5 q/2 + 1)/h, so (dW/dr)/r = -(14/3) norm t^5 (5 q/2 + 1)/h^2.
+        (
+            self.norm * t5 * t * ((35.0 / 12.0) * q * q + 3.0 * q + 1.0),
+            -(14.0 / 3.0) * self.norm * t5 * (2.5 * q + 1.0) * self.inv_h * self.inv_h,
+        )
+    }
+}
+
+/// Quintic B-spline: W = sigma/h^d [(3 - q)^5 - 6 (2 - q)^5 + 15 (1 - q)^5], each bracket only
+/// while positive, q = r/h < 3; sigma = 7/(478 pi) in 2-D, 1/(120 pi) in 3-D (Morris et al. 1997).
+#[derive(Debug, Clone, Copy)]
+pub struct QuinticSpline {
+    h: f64,
+    inv_h: f64,
+    norm: f64,
+}
+
+impl QuinticSpline {
+    /// The bracket of W and the bracket of dW/dq, in units of sigma/h^d.
+    #[inline(always)]
+    fn shape(q: f64) -> (f64, f64) {
+        let (mut w, mut dw) = (0.0, 0.0);
+        for (centre, weight) in [(3.0, 1.0), (2.0, -6.0), (1.0, 15.0)] {
+            let t: f64 = centre - q;
+            if t > 0.0 {
+                let t4 = t * t * t * t;
+                w += weight * t4 * t;
+                dw -= 5.0 * weight * t4;
+            }
+        }
+        (w, dw)
+    }
+}
+
+impl Kernel for QuinticSpline {
+    fn new(h: f64) -> Self {
+        Self { h, inv_h: 1.0 / h, norm: normalisation(7.0 / (478.0 * pi()), 1.0 / (120.0 * pi()), h) }
+    }
+    fn support_factor() -> f64 {
+        3.0
+    }
+    fn h(&self) -> f64 {
+        self.h
+    }
+    #[inline(always)]
+    fn w(&self, r: f64) -> f64 {
+        self.norm * Self::shape(r * self.inv_h).0
+    }
+    #[inline(always)]
+    fn dw_dr(&self, r: f64) -> f64 {
+        self.norm * Self::shape(r * self.inv_h).1 * self.inv_h
+    }
+    #[inline(always)]
+    fn w_and_f(&self, r: f64) -> (f64, f64) {
+        let q = r * self.inv_h;
+        let (w, dw) = Self::shape(q);
+        // (dW/dr)/r tends to W''(0) = -120 sigma/h^(d+2) as r -> 0.
+        let f = if q > 1e-6 { dw / q } else { -120.0 };
+        (self.norm * w, self.norm * f * self.inv_h * self.inv_h)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -214,10 +323,20 @@ mod tests {
         moments::<CubicSpline>();
     }
 
+    #[test]
+    fn wendland_c4_moments() {
+        moments::<WendlandC4>();
+    }
+
+    #[test]
+    fn quintic_spline_moments() {
+        moments::<QuinticSpline>();
+    }
+
     /// dW/dr agrees with a centred finite difference of W.
     fn derivative<K: Kernel>() {
         let k = K::new(0.7);
-        for i in 1..140 {
+        for i in 1..(k.support() * 100.0) as usize {
             let r = i as f64 * 0.01;
             let fd = (k.w(r + 1e-6) - k.w(r - 1e-6)) / 2e-6;
             assert!((fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()), "r={r}: {fd} vs {}", k.dw_dr(r));
@@ -227,7 +346,7 @@ mod tests {
     /// The fused evaluation agrees with W and (dW/dr)/r.
     fn fused<K: Kernel>() {
         let k = K::new(0.7);
-        for i in 1..150 {
+        for i in 1..(k.support() * 110.0) as usize {
             let r = i as f64 * 0.01;
             let (w, f) = k.w_and_f(r);
             assert!((w - k.w(r)).abs() <= 1e-12 * k.w(0.0), "W at r={r}");
@@ -239,6 +358,8 @@ mod tests {
     fn fused_evaluation_matches() {
         fused::<WendlandC2>();
         fused::<CubicSpline>();
+        fused::<WendlandC4>();
+        fused::<QuinticSpline>();
     }
 
     #[test]
@@ -249,5 +370,15 @@ mod tests {
     #[test]
     fn cubic_spline_derivative() {
         derivative::<CubicSpline>();
+    }
+
+    #[test]
+    fn wendland_c4_derivative() {
+        derivative::<WendlandC4>();
+    }
+
+    #[test]
+    fn quintic_spline_derivative() {
+        derivative::<QuinticSpline>();
     }
 }

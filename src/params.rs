@@ -21,6 +21,8 @@ pub struct WallGroup {
     pub normal: Vector,
     /// Offset: the signed distance from the surface is `normal . r - offset` (m).
     pub offset: f64,
+    /// Velocity of the wall surface (m/s), tangential.
+    pub velocity: Vector,
 }
 
 impl WallGroup {
@@ -87,8 +89,11 @@ pub struct Params {
     pub rayleigh: f64,
     /// Prandtl number.
     pub prandtl: f64,
-    /// Buoyancy velocity scale sqrt(g beta dT L) (m/s).
+    /// Velocity scale (m/s): the larger of the buoyancy scale sqrt(g beta dT L) and the fastest
+    /// wall speed.
     pub velocity_scale: f64,
+    /// Fastest wall speed (m/s).
+    pub wall_speed: f64,
     /// Sound speed c0 (m/s), with flow.
     pub c0: f64,
     /// Initial temperature (K), with heat.
@@ -142,6 +147,7 @@ impl Params {
             let eos = match &self.eos {
                 Some(EquationOfState::Linear { .. }) => "linear equation of state",
                 Some(EquationOfState::Modified { .. }) => "modified thermal equation of state",
+                Some(EquationOfState::ThermalExpansion { .. }) => "thermal-expansion equation of state",
                 None => "",
             };
             e.push(eos.into());
@@ -267,7 +273,25 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
             "bottom" => (Vector::new(0.0, 1.0), 0.0),
             _ => (Vector::new(0.0, -1.0), -height),
         };
-        walls.push(WallGroup { side, temperature, normal, offset });
+        let velocity = match &w.velocity {
+            None => Vector::zeros(),
+            Some(v) => {
+                let key = format!("walls.{side}.velocity");
+                let shown = format!("{v:?}");
+                if v.len() != crate::math::DIM || !v.iter().all(|c| c.is_finite()) {
+                    return Err(err(&key, shown, format!("must be {} finite components (m/s)", crate::math::DIM)));
+                }
+                let v = Vector::from_column_slice(v);
+                if v.dot(&normal) != 0.0 {
+                    return Err(err(&key, shown, "must be tangential to the wall (the wall particles do not move)".into()));
+                }
+                if !flow && v != Vector::zeros() {
+                    return Err(err(&key, shown, "a moving wall needs a [flow] section".into()));
+                }
+                v
+            }
+        };
+        walls.push(WallGroup { side, temperature, normal, offset, velocity });
     }
     let wall_t: Vec<f64> = walls.iter().filter_map(|w| w.temperature).collect();
     let delta_t = if wall_t.len() >= 2 {
@@ -341,7 +365,9 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     let alpha = k / (rho0 * cp);
     let rayleigh = if nu > 0.0 && alpha > 0.0 { gravity * beta * delta_t * length.powi(3) / (nu * alpha) } else { 0.0 };
     let prandtl = if alpha > 0.0 { nu / alpha } else { 0.0 };
-    let velocity_scale = (gravity * beta * delta_t * length).sqrt();
+    let buoyancy_scale = (gravity * beta * delta_t * length).sqrt();
+    let wall_speed = walls.iter().map(|w| w.velocity.norm()).fold(0.0, f64::max);
+    let velocity_scale = buoyancy_scale.max(wall_speed);
 
     let (t_init, t_ref) = match &case.thermal {
         Some(t) => {
@@ -357,11 +383,12 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     let (mut c0, mut eos, mut body, mut shifting) = (0.0, None, BodyForce::None, 0.0);
     if let Some(fl) = &case.flow {
         let g = Vector::new(0.0, -gravity);
-        let gravity_applied = matches!(fl.buoyancy, Buoyancy::ModifiedEos | Buoyancy::None) && gravity > 0.0;
+        let gravity_applied = fl.buoyancy != Buoyancy::Boussinesq && gravity > 0.0;
         c0 = match fl.sound_speed {
             Some(c) => positive("flow.sound_speed", c)?,
             None => {
-                let mut c = 3.0 * velocity_scale;
+                // Buoyant flow peaks near 0.3 sqrt(g beta dT L); a lid drives at its own speed.
+                let mut c = 10.0 * (0.3 * buoyancy_scale).max(wall_speed);
                 if gravity_applied {
                     c = c.max(10.0 * (gravity * height).sqrt());
                 }
@@ -411,6 +438,29 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                 }
                 eos = Some(EquationOfState::Modified { rho0: rho_eos, c0, pb, beta: b, t0: t_ref });
                 body = if gravity > 0.0 { BodyForce::Gravity { g } } else { BodyForce::None };
+            }
+            Buoyancy::ThermalExpansion => {
+                if !thermal || beta <= 0.0 || gravity <= 0.0 {
+                    return Err(err(
+                        "flow.buoyancy",
+                        "\"thermal_expansion\"".into(),
+                        "needs [thermal], a thermal expansion coefficient and flow.gravity > 0".into(),
+                    ));
+                }
+                if fl.eos_beta.is_some() {
+                    return Err(err("flow.eos_beta", String::new(), "belongs to buoyancy = \"modified_eos\"".into()));
+                }
+                for t in wall_t.iter().copied().chain([t_init]) {
+                    if beta * (t - t_ref) >= 1.0 {
+                        return Err(err(
+                            "fluid.expansion",
+                            beta.to_string(),
+                            format!("the reference density rho0 (1 - beta (T - T0)) must stay positive; it is not at T = {t} K"),
+                        ));
+                    }
+                }
+                eos = Some(EquationOfState::ThermalExpansion { rho0: rho_eos, c0, pb, beta, t0: t_ref });
+                body = BodyForce::Gravity { g };
             }
             Buoyancy::None => {
                 eos = Some(EquationOfState::Linear { rho0: rho_eos, c0, pb });
@@ -466,6 +516,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         rayleigh,
         prandtl,
         velocity_scale,
+        wall_speed,
         c0,
         t_init,
         t_ref,

@@ -6,7 +6,8 @@
 //! the Shepard averages A~ = sum_f A_f W_wf / sum_f W_wf and s~ = sum_f s_f W_wf / sum_f W_wf of
 //! the fluid values and the fluid distances s_f from the surface, a wall particle at depth d
 //! takes A_w = A_wall - (A~ - A_wall) d / s~. This is exact for a linear profile; d = s~ gives
-//! Adami's mirror v_w = 2 v_wall - v~ (eq. 22). Walls are fixed (v_wall = 0).
+//! Adami's mirror v_w = 2 v_wall - v~ (eq. 22). A moving lid has v_wall != 0 while its
+//! particles stay in place.
 //! Adiabatic walls take the average of the fluid temperature next to them weighted with the
 //! conduction coefficients c_wf = F_wf r^2/((r^2 + eta^2) n_f) of eq. 14, so that each
 //! adiabatic wall particle exchanges zero net heat with the fluid (energy is conserved to
@@ -59,7 +60,8 @@ pub fn wall_state(p: &mut Particles, nb: &Neighbours, prm: &Params) {
                 None => {}
             }
         }
-        p.vel[i] = if has_fluid { -(sv / sw) * ratio } else { Vector::zeros() };
+        let vw = group.velocity;
+        p.vel[i] = if has_fluid { vw - (sv / sw - vw) * ratio } else { vw };
         match (eos, &mut p.p) {
             (Some(eos), Some(pr)) => {
                 // An isothermal wall's own temperature, not its extrapolated ghost value, goes

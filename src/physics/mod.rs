@@ -36,6 +36,20 @@ pub enum EquationOfState {
         /// Reference temperature (K).
         t0: f64,
     },
+    /// p = c0^2 (rho - rho0 (1 - beta (T - T0))) + p_b: the reference density falls with
+    /// temperature (PHYSICS.md, thermal expansion; in the spirit of Szewc et al. 2011).
+    ThermalExpansion {
+        /// Reference density at T0 (kg/m^3).
+        rho0: f64,
+        /// Sound speed (m/s).
+        c0: f64,
+        /// Background pressure (Pa).
+        pb: f64,
+        /// Thermal expansion coefficient beta (1/K).
+        beta: f64,
+        /// Reference temperature (K).
+        t0: f64,
+    },
 }
 
 impl EquationOfState {
@@ -45,6 +59,7 @@ impl EquationOfState {
         match *self {
             Self::Linear { rho0, c0, pb } => c0 * c0 * (rho - rho0) + pb,
             Self::Modified { rho0, c0, pb, beta, t0 } => c0 * c0 * (rho - rho0) * (1.0 + beta * (t - t0)) + pb,
+            Self::ThermalExpansion { rho0, c0, pb, beta, t0 } => c0 * c0 * (rho - rho0 * (1.0 - beta * (t - t0))) + pb,
         }
     }
 
@@ -54,13 +69,14 @@ impl EquationOfState {
         match *self {
             Self::Linear { rho0, c0, pb } => rho0 + (p - pb) / (c0 * c0),
             Self::Modified { rho0, c0, pb, beta, t0 } => rho0 + (p - pb) / (c0 * c0 * (1.0 + beta * (t - t0))),
+            Self::ThermalExpansion { rho0, c0, pb, beta, t0 } => rho0 * (1.0 - beta * (t - t0)) + (p - pb) / (c0 * c0),
         }
     }
 
     /// Sound speed (m/s).
     pub fn c0(&self) -> f64 {
         match *self {
-            Self::Linear { c0, .. } | Self::Modified { c0, .. } => c0,
+            Self::Linear { c0, .. } | Self::Modified { c0, .. } | Self::ThermalExpansion { c0, .. } => c0,
         }
     }
 }
