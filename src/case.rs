@@ -59,6 +59,22 @@ pub struct Case {
     /// Run length, output and steady-state detection.
     #[serde(default)]
     pub run: Run,
+    /// `[[regions]]`: rectangles whose particles (fluid and wall) take their own conductivity.
+    #[serde(default)]
+    pub regions: Vec<Region>,
+}
+
+/// One `[[regions]]` entry: particles that start inside x and y take `conductivity`; a later
+/// region overrides an earlier one where they overlap.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    /// [x_min, x_max] (m); default unbounded.
+    pub x: Option<[f64; 2]>,
+    /// [y_min, y_max] (m); default unbounded.
+    pub y: Option<[f64; 2]>,
+    /// Thermal conductivity k (W/(m K)) inside.
+    pub conductivity: f64,
 }
 
 /// `[geometry]`: the fluid box [0, width] x [0, height].
@@ -69,6 +85,10 @@ pub struct Geometry {
     pub width: f64,
     /// Box height along y (m).
     pub height: f64,
+    /// Periodic along y (default false): no bottom or top wall, particles leaving through one
+    /// end enter at the other.
+    #[serde(default)]
+    pub periodic_y: bool,
 }
 
 /// `[resolution]`.

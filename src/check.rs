@@ -17,12 +17,18 @@ pub fn describe(case: &Case, prm: &Params) -> String {
             writeln!(s, "case: {}", case.title)?;
         }
         writeln!(s, "particles: {} ({} fluid {} x {}, {} wall in {} layers)", p.len(), fluid, prm.nx, prm.ny, p.len() - fluid, prm.wall_layers)?;
+        if prm.periodic_y {
+            writeln!(s, "periodic along y with period {} m", prm.height)?;
+        }
         writeln!(s, "spacing dx = {:.6e} m, h = {:.6e} m, support = {:.6e} m, kernel {:?}", prm.dx, prm.h, prm.support, prm.kernel)?;
         writeln!(s, "particle mass = {:.6e} kg per unit depth, lattice number density = {:.6e} 1/m^2", prm.mass, prm.n0)?;
         writeln!(s, "fluid: rho0 = {} kg/m^3, mu = {:.6e} Pa s, nu = {:.6e} m^2/s", prm.rho0, prm.mu, prm.nu)?;
         if prm.thermal {
             writeln!(s, "       k = {:.6e} W/(m K), c_p = {} J/(kg K), a = {:.6e} m^2/s, beta = {:.6e} 1/K", prm.k, prm.cp, prm.alpha, prm.beta)?;
             writeln!(s, "groups: Ra = {:.6e}, Pr = {:.6}, L = {} m, dT = {} K, g = {} m/s^2", prm.rayleigh, prm.prandtl, prm.length, prm.delta_t, prm.gravity)?;
+        }
+        for g in &prm.regions {
+            writeln!(s, "region x [{}, {}] y [{}, {}] m: k = {:.6e} W/(m K)", g.lo.x, g.hi.x, g.lo.y, g.hi.y, g.k)?;
         }
         if prm.wall_speed > 0.0 && prm.nu > 0.0 {
             writeln!(s, "groups: Re = U L/nu = {:.6e} with the wall speed U = {} m/s, L = {} m", prm.wall_speed * prm.length / prm.nu, prm.wall_speed, prm.length)?;
@@ -44,7 +50,7 @@ pub fn describe(case: &Case, prm: &Params) -> String {
         }
         let c0 = if prm.flow { prm.c0 } else { 0.0 };
         let nu = if prm.flow { prm.nu } else { 0.0 };
-        let a = if prm.thermal { prm.alpha } else { 0.0 };
+        let a = if prm.thermal { prm.alpha_max } else { 0.0 };
         let [ac, vi, th, _] = timestep::limits(prm.h, c0, nu, a, 0.0, 0.0);
         writeln!(s, "dt limits at rest: acoustic {ac:.4e} s, viscous {vi:.4e} s, thermal {th:.4e} s (force limit set by the run)")?;
         let dt = ac.min(vi).min(th);

@@ -97,7 +97,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
 
     let mut solver = Solver::new(prm.clone(), mine, domain)?;
     let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p);
-    writer.write(solver.domain.comm(), &solver.p, 0, 0.0)?;
+    writer.write(solver.domain.inner.comm(), &solver.p, 0, 0.0)?;
     let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
     let mut next_output = prm.output_interval;
     let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
@@ -106,7 +106,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     while solver.time < prm.end_time && solver.step < max_steps {
         solver.advance()?;
         if solver.time >= next_output {
-            writer.write(solver.domain.comm(), &solver.p, solver.step, solver.time)?;
+            writer.write(solver.domain.inner.comm(), &solver.p, solver.step, solver.time)?;
             next_output += prm.output_interval;
         }
         steady = solver.is_steady();
@@ -118,7 +118,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     }
     let wall_seconds = start.elapsed().as_secs_f64();
     progress.finish();
-    writer.write(solver.domain.comm(), &solver.p, solver.step, solver.time)?;
+    writer.write(solver.domain.inner.comm(), &solver.p, solver.step, solver.time)?;
 
     // Centre-line maxima from all fluid particles, gathered in global-id order on rank 0.
     let p = &solver.p;

@@ -17,6 +17,7 @@ pub mod math;
 pub mod neighbours;
 pub mod output;
 pub mod params;
+pub mod periodic;
 pub mod particles;
 pub mod physics;
 pub mod pipeline;

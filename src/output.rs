@@ -16,7 +16,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Fields written to snapshots, where present.
-pub const OUTPUT_FIELDS: [Field; 7] = [
+pub const OUTPUT_FIELDS: [Field; 8] = [
     Field::Gid,
     Field::Kind,
     Field::Position,
@@ -24,6 +24,7 @@ pub const OUTPUT_FIELDS: [Field; 7] = [
     Field::NumberDensity,
     Field::Pressure,
     Field::Temperature,
+    Field::Conductivity,
 ];
 
 /// Writes `snap_NNNNN.h5` files and `snapshots.xmf` into one folder.

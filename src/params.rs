@@ -33,6 +33,17 @@ impl WallGroup {
     }
 }
 
+/// A rectangle of its own conductivity.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ConductivityRegion {
+    /// Lower-left corner (m).
+    pub lo: Vector,
+    /// Upper-right corner (m).
+    pub hi: Vector,
+    /// Conductivity (W/(m K)).
+    pub k: f64,
+}
+
 /// Everything the solver needs, derived once from the case.
 #[derive(Debug, Clone, Serialize)]
 pub struct Params {
@@ -42,6 +53,8 @@ pub struct Params {
     pub width: f64,
     /// Box height (m).
     pub height: f64,
+    /// Periodic along y with period `height`.
+    pub periodic_y: bool,
     /// Fluid particles along x and y.
     pub nx: usize,
     /// Fluid particles along y.
@@ -69,8 +82,12 @@ pub struct Params {
     pub laplacian_scale: f64,
     /// Dynamic viscosity (Pa s), with flow.
     pub mu: f64,
-    /// Thermal conductivity (W/(m K)), with heat.
+    /// Thermal conductivity (W/(m K)), with heat: the fluid's, outside every region.
     pub k: f64,
+    /// Conductivity regions, in case order (later ones win).
+    pub regions: Vec<ConductivityRegion>,
+    /// Largest thermal diffusivity, regions included (m^2/s): the thermal time-step limit.
+    pub alpha_max: f64,
     /// Heat capacity (J/(kg K)), with heat.
     pub cp: f64,
     /// Expansion coefficient (1/K).
@@ -127,6 +144,12 @@ pub struct Params {
 }
 
 impl Params {
+    /// Conductivity of a particle starting at `r` (W/(m K)).
+    pub fn conductivity_at(&self, r: &Vector) -> f64 {
+        let inside = |g: &&ConductivityRegion| (0..crate::math::DIM).all(|d| r[d] >= g.lo[d] && r[d] <= g.hi[d]);
+        self.regions.iter().rev().find(inside).map_or(self.k, |g| g.k)
+    }
+
     /// Origin of the global cell grid: below-left of every wall particle.
     pub fn origin(&self) -> Vector {
         let t = (self.wall_layers as f64 + 1.0) * self.dx;
@@ -293,6 +316,15 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         };
         walls.push(WallGroup { side, temperature, normal, offset, velocity });
     }
+    let periodic_y = case.geometry.periodic_y;
+    if periodic_y {
+        if let Some(side) = ["bottom", "top"].into_iter().find(|s| walls.iter().any(|w| w.side == *s)) {
+            return Err(err(&format!("walls.{side}"), String::new(), "a box periodic in y (geometry.periodic_y) has no bottom or top wall".into()));
+        }
+        if height < 2.0 * support {
+            return Err(err("geometry.height", height.to_string(), format!("a periodic height must be at least twice the kernel support, {} m", 2.0 * support)));
+        }
+    }
     let wall_t: Vec<f64> = walls.iter().filter_map(|w| w.temperature).collect();
     let delta_t = if wall_t.len() >= 2 {
         wall_t.iter().cloned().fold(f64::MIN, f64::max) - wall_t.iter().cloned().fold(f64::MAX, f64::min)
@@ -361,8 +393,28 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
             return Err(err("fluid.prandtl", String::new(), "rayleigh and prandtl go together".into()));
         }
     }
+    let mut regions = Vec::new();
+    for (n, g) in case.regions.iter().enumerate() {
+        let key = |f: &str| format!("regions[{n}].{f}");
+        if !thermal {
+            return Err(err(&key("conductivity"), g.conductivity.to_string(), "conductivity regions need a [thermal] section".into()));
+        }
+        let kr = positive(&key("conductivity"), g.conductivity)?;
+        let mut lo = Vector::repeat(f64::NEG_INFINITY);
+        let mut hi = Vector::repeat(f64::INFINITY);
+        for (d, range) in [g.x, g.y].iter().enumerate() {
+            if let Some([a, b]) = *range {
+                if !(a < b) {
+                    return Err(err(&key(["x", "y"][d]), format!("[{a}, {b}]"), "must be [min, max] with min < max (m)".into()));
+                }
+                (lo[d], hi[d]) = (a, b);
+            }
+        }
+        regions.push(ConductivityRegion { lo, hi, k: kr });
+    }
     let nu = mu / rho0;
     let alpha = k / (rho0 * cp);
+    let alpha_max = regions.iter().map(|g| g.k / (rho0 * cp)).fold(alpha, f64::max);
     let rayleigh = if nu > 0.0 && alpha > 0.0 { gravity * beta * delta_t * length.powi(3) / (nu * alpha) } else { 0.0 };
     let prandtl = if alpha > 0.0 { nu / alpha } else { 0.0 };
     let buoyancy_scale = (gravity * beta * delta_t * length).sqrt();
@@ -492,6 +544,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         title: case.title.clone(),
         width,
         height,
+        periodic_y,
         nx: r.nx,
         ny,
         dx,
@@ -506,6 +559,8 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         laplacian_scale,
         mu,
         k,
+        regions,
+        alpha_max,
         cp,
         beta,
         nu,

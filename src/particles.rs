@@ -34,6 +34,8 @@ pub enum Field {
     Temperature,
     /// Particle shifting direction -A h grad C (1): the drift adds it times |v|max dt.
     Shift,
+    /// Thermal conductivity k (W/(m K)), where the case gives conductivity regions.
+    Conductivity,
 }
 
 impl Field {
@@ -51,6 +53,7 @@ impl Field {
             Field::EnergyRate => "internal_energy_rate",
             Field::Temperature => "temperature",
             Field::Shift => "shifting_direction",
+            Field::Conductivity => "conductivity",
         }
     }
     /// Units of the field, as written to the output.
@@ -66,6 +69,7 @@ impl Field {
             Field::EnergyRate => "W/kg",
             Field::Temperature => "K",
             Field::Shift => "1",
+            Field::Conductivity => "W/(m K)",
         }
     }
 }
@@ -181,6 +185,9 @@ pub struct Particles {
     pub temp: Option<Vec<f64>>,
     /// Shifting direction -A h grad C (1), present with particle shifting.
     pub shift: Option<Vec<Vector>>,
+    /// Conductivity (W/(m K)), present when the case has conductivity regions; set once all
+    /// particles are pushed.
+    pub conductivity: Option<Vec<f64>>,
 }
 
 impl Particles {
@@ -223,6 +230,9 @@ impl Particles {
         if self.shift.is_some() {
             f.push(Field::Shift);
         }
+        if self.conductivity.is_some() {
+            f.push(Field::Conductivity);
+        }
         f
     }
 
@@ -240,6 +250,7 @@ impl Particles {
             Field::EnergyRate => self.energy_rate.as_ref()?,
             Field::Temperature => self.temp.as_ref()?,
             Field::Shift => self.shift.as_ref()?,
+            Field::Conductivity => self.conductivity.as_ref()?,
         })
     }
 
@@ -257,6 +268,7 @@ impl Particles {
             Field::EnergyRate => self.energy_rate.as_mut()?,
             Field::Temperature => self.temp.as_mut()?,
             Field::Shift => self.shift.as_mut()?,
+            Field::Conductivity => self.conductivity.as_mut()?,
         })
     }
 

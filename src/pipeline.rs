@@ -182,7 +182,7 @@ impl Stage for Conduction {
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport) {
         let prm = &self.prm;
-        physics::cleary1999_conduction::heat_conduction(p, nb, prm.mass, prm.k * prm.laplacian_scale, prm.h, &prm.walls, &mut report.wall_heat);
+        physics::cleary1999_conduction::heat_conduction(p, nb, prm.mass, prm.k, prm.laplacian_scale, prm.h, &prm.walls, &mut report.wall_heat);
     }
 }
 

@@ -11,13 +11,14 @@ use crate::particles::{Kind, Particles, FLUID};
 /// for hydrostatic balance so the run does not start with a collapse. With p = c0^2 (rho - rho0)
 /// at T0, dp/dy = -rho g gives rho = rho_b exp(-k y), k = g/c0^2, with rho_b set so the mean
 /// density is rho0; rows sit where the cumulative mass per column reaches (j + 1/2) rho0 dx.
+/// A box periodic in y has no hydrostatic state: its rows are uniform.
 pub fn row_heights(prm: &Params) -> Vec<f64> {
     let g = match prm.body {
         BodyForce::Gravity { g } => -g.y,
         _ => 0.0,
     };
     let uniform = |j: usize| (j as f64 + 0.5) * prm.dx;
-    if g <= 0.0 || prm.c0 <= 0.0 {
+    if g <= 0.0 || prm.c0 <= 0.0 || prm.periodic_y {
         return (0..prm.ny).map(uniform).collect();
     }
     let k = g / (prm.c0 * prm.c0);
@@ -61,6 +62,9 @@ pub fn initial_particles(prm: &Params) -> Particles {
         for (i, j) in cells {
             add(&mut p, kind, (i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx, t);
         }
+    }
+    if !prm.regions.is_empty() {
+        p.conductivity = Some(p.pos.iter().map(|r| prm.conductivity_at(r)).collect());
     }
     p.n_owned = p.len();
     p

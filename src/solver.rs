@@ -7,6 +7,7 @@ use crate::exact_sum::ExactSum;
 use crate::math::Vector;
 use crate::neighbours::Neighbours;
 use crate::params::Params;
+use crate::periodic::PeriodicY;
 use crate::particles::{Particles, FLUID};
 use crate::physics::timestep;
 use crate::pipeline::{Pipeline, StepReport};
@@ -31,8 +32,8 @@ pub struct Solver<D: Domain> {
     pub prm: Params,
     /// Particles of this rank.
     pub p: Particles,
-    /// The decomposition.
-    pub domain: D,
+    /// The decomposition, with periodic images along y where the case asks for them.
+    pub domain: PeriodicY<D>,
     /// The physics.
     pub pipeline: Pipeline,
     nb: Neighbours,
@@ -65,6 +66,7 @@ impl<D: Domain> Solver<D> {
     /// Set up from this rank's particles, computing the initial rates and time step.
     pub fn new(prm: Params, p: Particles, domain: D) -> anyhow::Result<Self> {
         let pipeline = Pipeline::new(&prm);
+        let domain = PeriodicY::new(domain, prm.periodic_y.then_some(prm.height), prm.support);
         let groups = prm.walls.len();
         let heat_scale = (prm.k * prm.delta_t.max(1e-300)).max(1e-300);
         let ke_scale = (prm.rho0 * prm.width * prm.height * prm.velocity_scale.powi(2)).max(1e-300);
@@ -122,7 +124,7 @@ impl<D: Domain> Solver<D> {
         let (v, a) = (self.domain.max(v), self.domain.max(a));
         let c0 = if self.prm.flow { self.prm.c0 } else { 0.0 };
         let nu = if self.prm.flow { self.prm.nu } else { 0.0 };
-        let alpha = if self.prm.thermal { self.prm.alpha } else { 0.0 };
+        let alpha = if self.prm.thermal { self.prm.alpha_max } else { 0.0 };
         (timestep::limits(self.prm.h, c0, nu, alpha, v, a).into_iter().fold(f64::INFINITY, f64::min), v)
     }
 
@@ -156,6 +158,7 @@ impl<D: Domain> Solver<D> {
                 if p.kind[i] == FLUID {
                     let v = p.vel[i];
                     p.pos[i] += v * dt + p.shift.as_ref().map_or(Vector::zeros(), |s| s[i] * shift_scale);
+                    self.domain.wrap(&mut p.pos[i]);
                     let x = p.pos[i];
                     anyhow::ensure!(
                         x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]),

@@ -1,0 +1,100 @@
+//! Periodicity along y, orthogonal to the strips along x: every rank appends shifted images of
+//! the particles it holds (owned and halo) that lie within the kernel support of y = 0 or
+//! y = height, after the halo, and keeps them current when halo fields are refreshed. An image
+//! keeps its source's global id, so neighbour order stays independent of the rank count.
+
+use crate::domain::Domain;
+use crate::exact_sum::ExactSum;
+use crate::math::Vector;
+use crate::particles::{Field, Particles};
+
+/// A decomposition with optional periodic images along y.
+pub struct PeriodicY<D: Domain> {
+    /// The decomposition underneath.
+    pub inner: D,
+    /// Period (the box height, m), or `None` when y is not periodic.
+    period: Option<f64>,
+    /// Image band width (m): the kernel support.
+    width: f64,
+    /// Source index of each image; images occupy the last `src.len()` slots.
+    src: Vec<usize>,
+}
+
+impl<D: Domain> PeriodicY<D> {
+    /// Wrap `inner`; images within `width` of the ends when `period` is given.
+    pub fn new(inner: D, period: Option<f64>, width: f64) -> Self {
+        Self { inner, period, width, src: Vec::new() }
+    }
+
+    /// Map a position back into [0, period).
+    pub fn wrap(&self, r: &mut Vector) {
+        if let Some(h) = self.period {
+            r.y = r.y.rem_euclid(h);
+        }
+    }
+
+    fn add_images(&mut self, p: &mut Particles) {
+        self.src.clear();
+        let Some(h) = self.period else { return };
+        let fields = p.fields();
+        let y_offset = p.width(&[Field::Gid, Field::Kind]) + 1;
+        let mut buf = Vec::new();
+        let held = p.len();
+        for i in 0..held {
+            let y = p.pos[i].y;
+            for shift in [h, -h] {
+                if (shift > 0.0 && y < self.width) || (shift < 0.0 && y >= h - self.width) {
+                    let start = buf.len();
+                    p.pack(i, &fields, &mut buf);
+                    buf[start + y_offset] += shift;
+                    self.src.push(i);
+                }
+            }
+        }
+        p.push_packed(&buf);
+    }
+}
+
+impl<D: Domain> Domain for PeriodicY<D> {
+    fn rank(&self) -> usize {
+        self.inner.rank()
+    }
+    fn size(&self) -> usize {
+        self.inner.size()
+    }
+    fn exchange(&mut self, p: &mut Particles) -> anyhow::Result<()> {
+        self.inner.exchange(p)?;
+        self.add_images(p);
+        Ok(())
+    }
+    fn refresh_halo(&mut self, p: &mut Particles, fields: &[Field]) {
+        self.inner.refresh_halo(p, fields);
+        if self.src.is_empty() {
+            return;
+        }
+        let first = p.len() - self.src.len();
+        let mut buf = Vec::new();
+        for &i in &self.src {
+            p.pack(i, fields, &mut buf);
+        }
+        p.set_packed(first, fields, &buf);
+    }
+    fn min(&self, x: f64) -> f64 {
+        self.inner.min(x)
+    }
+    fn max(&self, x: f64) -> f64 {
+        self.inner.max(x)
+    }
+    fn sum_exact(&self, sums: &mut [ExactSum]) {
+        self.inner.sum_exact(sums)
+    }
+    fn sum_count(&self, x: u64) -> u64 {
+        self.inner.sum_count(x)
+    }
+    fn gather_root(&self, words: &[f64]) -> Vec<f64> {
+        self.inner.gather_root(words)
+    }
+    fn halo_words(&self) -> u64 {
+        self.inner.halo_words()
+    }
+}

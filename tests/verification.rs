@@ -1,0 +1,173 @@
+//! Verification scenes with exact answers, each holding only the effects it needs, run under
+//! refinement: L2 errors and their observed convergence order.
+
+use thermosph::case;
+use thermosph::domain::SerialDomain;
+use thermosph::params::{self, Params};
+use thermosph::particles::FLUID;
+use thermosph::setup::initial_particles;
+use thermosph::solver::Solver;
+
+fn params(text: &str) -> Params {
+    let c = case::parse(text, &[]).expect("case parses");
+    params::derive(&c, text, &[]).expect("case is valid")
+}
+
+/// Observed order of convergence from errors at successive doublings of resolution.
+fn orders(errors: &[f64]) -> Vec<f64> {
+    errors.windows(2).map(|e| (e[0] / e[1]).log2()).collect()
+}
+
+/// Two-layer slab 0 < x < 1, conductivity `k1` left of `a` and `k2` right of it, rho c_p = 1,
+/// T(0) = 1, T(1) = 0, T = 0 at t = 0. T = Ts + sum_n b_n X_n(x) exp(-lambda_n^2 t), with the
+/// piecewise-linear steady profile Ts and the eigenfunctions X = sin(lambda x/sqrt(k1)) (x < a),
+/// C sin(lambda (1 - x)/sqrt(k2)) (x > a), whose temperature and flux k X' are continuous at a:
+/// sqrt(k1) cos(lambda a/sqrt(k1)) sin(lambda (1-a)/sqrt(k2))
+///   + sqrt(k2) sin(lambda a/sqrt(k1)) cos(lambda (1-a)/sqrt(k2)) = 0.
+struct CompositeSlab {
+    k1: f64,
+    k2: f64,
+    a: f64,
+    modes: Vec<(f64, f64, f64)>, // (lambda, C, b)
+}
+
+impl CompositeSlab {
+    fn new(k1: f64, k2: f64, a: f64, lambda_max: f64) -> Self {
+        let (s1, s2) = (k1.sqrt(), k2.sqrt());
+        let f = |l: f64| s1 * (l * a / s1).cos() * (l * (1.0 - a) / s2).sin() + s2 * (l * a / s1).sin() * (l * (1.0 - a) / s2).cos();
+        let mut slab = Self { k1, k2, a, modes: Vec::new() };
+        let step = 1e-3;
+        let mut l = step;
+        while l < lambda_max {
+            if f(l) * f(l + step) < 0.0 {
+                let (mut lo, mut hi) = (l, l + step);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if f(lo) * f(mid) <= 0.0 { hi = mid } else { lo = mid }
+                }
+                let lam = 0.5 * (lo + hi);
+                // C from continuity of T, or of the flux where sin(lambda (1-a)/sqrt(k2)) ~ 0.
+                let (sa, sb) = ((lam * a / s1).sin(), (lam * (1.0 - a) / s2).sin());
+                let c = if sb.abs() > 0.1 { sa / sb } else { -s1 * (lam * a / s1).cos() / (s2 * (lam * (1.0 - a) / s2).cos()) };
+                slab.modes.push((lam, c, 0.0));
+            }
+            l += step;
+        }
+        // b_n = int (0 - Ts) X_n / int X_n^2 (weight rho c_p = 1), midpoint rule.
+        let m = 200_000;
+        for k in 0..slab.modes.len() {
+            let (lam, c, _) = slab.modes[k];
+            let (mut num, mut den) = (0.0, 0.0);
+            for q in 0..m {
+                let x = (q as f64 + 0.5) / m as f64;
+                let xn = slab.mode(lam, c, x);
+                num -= slab.steady(x) * xn;
+                den += xn * xn;
+            }
+            slab.modes[k].2 = num / den;
+        }
+        slab
+    }
+    fn mode(&self, lam: f64, c: f64, x: f64) -> f64 {
+        if x < self.a { (lam * x / self.k1.sqrt()).sin() } else { c * (lam * (1.0 - x) / self.k2.sqrt()).sin() }
+    }
+    fn steady(&self, x: f64) -> f64 {
+        let q = 1.0 / (self.a / self.k1 + (1.0 - self.a) / self.k2);
+        if x < self.a { 1.0 - q * x / self.k1 } else { q * (1.0 - x) / self.k2 }
+    }
+    fn at(&self, x: f64, t: f64) -> f64 {
+        self.steady(x) + self.modes.iter().map(|&(l, c, b)| b * self.mode(l, c, x) * (-l * l * t).exp()).sum::<f64>()
+    }
+}
+
+/// The slab in SPH: `nx` particles across, periodic along y with six rows, the right half
+/// 100 times less conductive. Returns the RMS error of T against the series at each time.
+fn slab_errors(nx: usize, exact: &CompositeSlab, times: &[f64]) -> Vec<f64> {
+    let text = format!(
+        r#"
+        [geometry]
+        width = 1.0
+        height = {height}
+        periodic_y = true
+        [resolution]
+        nx = {nx}
+        [fluid]
+        density = 1.0
+        conductivity = {k1}
+        heat_capacity = 1.0
+        [[regions]]
+        x = [{a}, 2.0]
+        conductivity = {k2}
+        [walls.left]
+        thermal = "isothermal"
+        temperature = 1.0
+        [walls.right]
+        thermal = "isothermal"
+        temperature = 0.0
+        [thermal]
+        initial_temperature = 0.0
+        [run]
+        end_time = 10.0
+        "#,
+        height = 20.0 / nx as f64,
+        k1 = exact.k1,
+        k2 = exact.k2,
+        a = exact.a,
+    );
+    let prm = params(&text);
+    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+    times
+        .iter()
+        .map(|&t_end| {
+            // Land exactly on t_end.
+            while s.time < t_end {
+                s.dt = s.dt.min(t_end - s.time);
+                s.advance().unwrap();
+            }
+            let t = s.p.temp.as_ref().unwrap();
+            let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
+            if std::env::var("SLAB_DEBUG").is_ok() {
+                for &i in fluid.iter().filter(|&&i| (s.p.pos[i].y - 10.0 / nx as f64).abs() < 0.6 / nx as f64) {
+                    println!("{nx} {t_end} {:.4} {:.6} {:.6}", s.p.pos[i].x, t[i], exact.at(s.p.pos[i].x, s.time));
+                }
+            }
+            let sq: f64 = fluid.iter().map(|&i| (t[i] - exact.at(s.p.pos[i].x, s.time)).powi(2)).sum();
+            (sq / fluid.len() as f64).sqrt()
+        })
+        .collect()
+}
+
+/// The SPH slab at nx = 20, 40, 80 against the series at `times`: every finest RMS error below
+/// `max_error` and the overall observed order (20 -> 80) above `min_order`.
+fn slab_converges(k2: f64, times: &[f64], max_error: f64, min_order: f64) {
+    // Modes up to lambda = 60 decay by exp(-70) or more by t = 0.02. With many more modes the
+    // series reproduces the initial state T = 0 (it converges slowly there).
+    let exact = CompositeSlab::new(1.0, k2, 0.5, 60.0);
+    let fine = CompositeSlab::new(1.0, k2, 0.5, 400.0);
+    for x in [0.25, 0.75] {
+        assert!(fine.at(x, 0.0).abs() < 1e-2, "series at t = 0, x = {x}: {}", fine.at(x, 0.0));
+        assert!((fine.at(x, 0.02) - exact.at(x, 0.02)).abs() < 1e-12, "truncation at x = {x}");
+    }
+    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| slab_errors(nx, &exact, times)).collect();
+    for (k, &t) in times.iter().enumerate() {
+        let e: Vec<f64> = errors.iter().map(|e| e[k]).collect();
+        let overall = (e[0] / e[2]).log2() / 2.0;
+        println!("k2/k1 = {k2}, t = {t}: RMS errors {e:?} at nx = 20, 40, 80; orders {:?}, overall {overall:.2}", orders(&e));
+        assert!(e[2] < max_error, "RMS error {} at nx = 80, t = {t}", e[2]);
+        assert!(overall > min_order, "observed order {overall} at t = {t}");
+    }
+}
+
+#[test]
+fn transient_conduction_in_one_material_converges_at_second_order() {
+    slab_converges(1.0, &[0.02, 0.2], 1e-4, 1.9);
+}
+
+/// Across a 1:100 jump the harmonic-mean pair conductivity is exact only for pairs that
+/// straddle the interface symmetrically, so once the poor conductor holds the largest error
+/// (t = 1) convergence drops towards first order.
+#[test]
+fn transient_conduction_across_a_conductivity_jump_converges_to_the_series_solution() {
+    // By t = 0.2 the heat has crossed into the poor conductor over several spacings.
+    slab_converges(0.01, &[0.2, 1.0], 2e-3, 1.0);
+}
