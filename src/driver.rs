@@ -52,6 +52,8 @@ pub struct Summary {
     pub v_max: f64,
     /// Its position (L).
     pub x_v_max: f64,
+    /// The unit of u_max and v_max in m/s (a/L with heat, the velocity scale without).
+    pub velocity_unit: f64,
     /// Fluid particles x steps / wall seconds.
     pub particle_updates_per_second: f64,
     /// de Vahl Davis's values for this Ra, if tabulated.
@@ -162,6 +164,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         y_u_max: maxima.y_u_max / prm.length,
         v_max: maxima.v_max * unit_v,
         x_v_max: maxima.x_v_max / prm.length,
+        velocity_unit: 1.0 / unit_v,
         particle_updates_per_second: fluid as f64 * solver.step as f64 / wall_seconds.max(1e-9),
         reference: reference_for(prm.rayleigh, prm.prandtl),
         lid_driven,

@@ -43,8 +43,13 @@ fn check_accepts_every_shipped_case() {
             let out = run(&["check", path.to_str().unwrap()]);
             let text = String::from_utf8_lossy(&out.stdout);
             assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
-            for word in ["particles:", "h = ", "c0 = ", "dt limits", "Ra = ", "Pr = ", "active effects:"] {
+            for word in ["particles:", "h = ", "dt limits", "active effects:", "pipeline stages:"] {
                 assert!(text.contains(word), "{}: no `{word}` in\n{text}", path.display());
+            }
+            // Heated scenes show Ra and Pr, lid-driven ones Re, flows their sound speed.
+            let needs = [("isothermal", "Ra = "), ("isothermal", "Pr = "), ("sliding", "Re = "), ("pressure force", "c0 = ")];
+            for (scene, word) in needs {
+                assert!(!text.contains(scene) || text.contains(word), "{}: no `{word}` in\n{text}", path.display());
             }
         }
     }
@@ -199,4 +204,33 @@ fn a_bad_case_ends_a_parallel_run_with_the_cause() {
     assert!(!out.status.success());
     assert_ne!(out.status.code(), Some(124), "timed out: the job hung");
     assert!(String::from_utf8_lossy(&out.stderr).contains("resolution.nx"));
+}
+
+/// `scripts/study.py --quick` runs its smallest sizes and writes the table, the CSV and the plots
+/// from the runs.
+#[test]
+fn the_accuracy_study_runs_in_quick_mode() {
+    let (out, runs) = (tmp("study"), tmp("study-runs"));
+    let o = Command::new("python3")
+        .arg(root().join("scripts/study.py"))
+        .args(["--quick", "--ranks", "2", "--bin", BIN, "--out", out.to_str().unwrap(), "--runs", runs.to_str().unwrap()])
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .output()
+        .expect("python3 runs");
+    assert!(o.status.success(), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("study.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(rows.len() >= 8, "{csv}");
+    // Every row is a finished run or a recorded failure, and the finest Wendland C2 run at
+    // Ra = 1e3 has Nu within 2% of de Vahl Davis.
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    assert!(rows.iter().all(|r| { let s = r.split(',').nth(col("status")).unwrap(); s == "steady" || s == "end time" || s.starts_with("failed") }));
+    let finest = rows.iter().find(|r| r.contains(",24,wendland_c2,baseline,")).expect("24 x 24 run");
+    let nu_err: f64 = finest.split(',').nth(col("Nu_err_%")).unwrap().parse().unwrap();
+    assert!(nu_err.abs() < 2.0, "Nu error {nu_err}% at 24 x 24");
+    for f in ["study.md", "error_vs_time.png", "error_vs_resolution.png", "profiles_ra1e3.png"] {
+        assert!(std::fs::metadata(out.join(f)).map(|m| m.len() > 0).unwrap_or(false), "{f} missing");
+    }
 }

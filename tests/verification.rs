@@ -3,14 +3,18 @@
 
 use thermosph::case;
 use thermosph::domain::SerialDomain;
+use thermosph::kernel::{Kernel, WendlandC2};
 use thermosph::params::{self, Params};
 use thermosph::particles::FLUID;
 use thermosph::setup::initial_particles;
 use thermosph::solver::Solver;
 
-fn params(text: &str) -> Params {
-    let c = case::parse(text, &[]).expect("case parses");
-    params::derive(&c, text, &[]).expect("case is valid")
+/// A shipped case from `cases/` with `--set` style overrides.
+fn shipped(name: &str, overrides: &[String]) -> Params {
+    let text = std::fs::read_to_string(format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let c = case::parse(&text, overrides).expect("case parses");
+    let keys: Vec<String> = overrides.iter().map(|o| o.split('=').next().unwrap().to_string()).collect();
+    params::derive(&c, &text, &keys).expect("case is valid")
 }
 
 /// Observed order of convergence from errors at successive doublings of resolution.
@@ -83,38 +87,15 @@ impl CompositeSlab {
 /// The slab in SPH: `nx` particles across, periodic along y with six rows, the right half
 /// 100 times less conductive. Returns the RMS error of T against the series at each time.
 fn slab_errors(nx: usize, exact: &CompositeSlab, times: &[f64]) -> Vec<f64> {
-    let text = format!(
-        r#"
-        [geometry]
-        width = 1.0
-        height = {height}
-        periodic_y = true
-        [resolution]
-        nx = {nx}
-        [fluid]
-        density = 1.0
-        conductivity = {k1}
-        heat_capacity = 1.0
-        [[regions]]
-        x = [{a}, 2.0]
-        conductivity = {k2}
-        [walls.left]
-        thermal = "isothermal"
-        temperature = 1.0
-        [walls.right]
-        thermal = "isothermal"
-        temperature = 0.0
-        [thermal]
-        initial_temperature = 0.0
-        [run]
-        end_time = 10.0
-        "#,
-        height = 20.0 / nx as f64,
-        k1 = exact.k1,
-        k2 = exact.k2,
-        a = exact.a,
+    let prm = shipped(
+        "slab_conduction_jump.toml",
+        &[
+            format!("resolution.nx={nx}"),
+            format!("geometry.height={}", 6.0 / nx as f64),
+            format!("fluid.conductivity={}", exact.k1),
+            format!("regions=[{{ x = [{}, 2.0], conductivity = {} }}]", exact.a, exact.k2),
+        ],
     );
-    let prm = params(&text);
     let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
     times
         .iter()
@@ -170,4 +151,76 @@ fn transient_conduction_in_one_material_converges_at_second_order() {
 fn transient_conduction_across_a_conductivity_jump_converges_to_the_series_solution() {
     // By t = 0.2 the heat has crossed into the poor conductor over several spacings.
     slab_converges(0.01, &[0.2, 1.0], 2e-3, 1.0);
+}
+
+/// Start-up of Poiseuille flow between walls at x = 0 and x = 1, periodic along y, driven by
+/// gravity g along -y: v(x, t) = -g/(2 nu) x (1 - x)
+///   + sum_{n odd} 4 g/(nu n^3 pi^3) sin(n pi x) exp(-n^2 pi^2 nu t).
+/// Returns the RMS error of v over the fluid at each time, in units of the steady maximum.
+fn poiseuille_errors(nx: usize, times: &[f64]) -> Vec<f64> {
+    let prm = shipped("poiseuille.toml", &[format!("resolution.nx={nx}"), format!("geometry.height={}", 6.0 / nx as f64)]);
+    let (g, nu) = (prm.gravity, prm.nu);
+    let exact = |x: f64, t: f64| -> f64 {
+        let pi = std::f64::consts::PI;
+        let series: f64 = (0..200).map(|k| (2 * k + 1) as f64).map(|n| 4.0 * g / (nu * (n * pi).powi(3)) * (n * pi * x).sin() * (-(n * pi).powi(2) * nu * t).exp()).sum();
+        -g / (2.0 * nu) * x * (1.0 - x) + series
+    };
+    let v_max = g / (8.0 * nu);
+    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+    times
+        .iter()
+        .map(|&t_end| {
+            while s.time < t_end {
+                s.dt = s.dt.min(t_end - s.time);
+                s.advance().unwrap();
+            }
+            let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
+            let sq: f64 = fluid.iter().map(|&i| (s.p.vel[i].y - exact(s.p.pos[i].x, s.time)).powi(2) + s.p.vel[i].x.powi(2)).sum();
+            (sq / fluid.len() as f64).sqrt() / v_max
+        })
+        .collect()
+}
+
+#[test]
+fn poiseuille_start_up_converges_to_the_series_solution() {
+    let times = [0.5, 3.0];
+    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| poiseuille_errors(nx, &times)).collect();
+    for (k, &t) in times.iter().enumerate() {
+        let e: Vec<f64> = errors.iter().map(|e| e[k]).collect();
+        let overall = (e[0] / e[2]).log2() / 2.0;
+        println!("Poiseuille t = {t}: RMS errors {e:?} at nx = 20, 40, 80; orders {:?}, overall {overall:.2}", orders(&e));
+        assert!(e[2] < 1e-3, "RMS error {} at nx = 80, t = {t}", e[2]);
+        assert!(overall > 1.0, "observed order {overall} at t = {t}");
+    }
+}
+
+/// The lid-driven cavity at Re = 100 run to steady state: RMS centre-line errors against Ghia,
+/// Ghia & Shin (1982), in lid-speed units.
+fn lid_driven_errors(nx: usize) -> (f64, f64) {
+    let prm = shipped("lid_driven_re100.toml", &[format!("resolution.nx={nx}")]);
+    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+    while s.time < prm.end_time && !s.is_steady() {
+        s.advance().unwrap();
+    }
+    println!("nx = {nx}: steady {} at t = {}", s.is_steady(), s.time);
+    let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
+    let pos: Vec<_> = fluid.iter().map(|&i| s.p.pos[i]).collect();
+    let vel: Vec<_> = fluid.iter().map(|&i| s.p.vel[i]).collect();
+    let k = WendlandC2::new(prm.h);
+    let e = thermosph::benchmark::lid_driven_errors(&k, &pos, &vel, 1.0, 1.0, 1.0 / prm.nu).expect("Re = 100");
+    (e.l2_u, e.l2_v)
+}
+
+/// The coarse run (20 x 20) still fluctuates by more than the steady tolerance at its end time;
+/// measured at 20, 30, 40, 50: u errors 0.028, 0.020, 0.013, 0.010 (order about 1.2).
+#[test]
+fn lid_driven_cavity_converges_to_ghia() {
+    let e: Vec<(f64, f64)> = [20, 40].iter().map(|&nx| lid_driven_errors(nx)).collect();
+    println!("lid-driven Re = 100: RMS (u, v) errors {e:?} at nx = 20, 40");
+    for (k, name) in [(0, "u"), (1, "v")] {
+        let pick = |p: &(f64, f64)| if k == 0 { p.0 } else { p.1 };
+        let order = (pick(&e[0]) / pick(&e[1])).log2();
+        assert!(pick(&e[1]) < 0.015, "{name} error {} at nx = 40", pick(&e[1]));
+        assert!(order > 0.8, "{name} error order {order}: {e:?}");
+    }
 }

@@ -1,0 +1,240 @@
+#!/usr/bin/env python3
+"""What accuracy costs in time: the differentially heated cavity at several Ra, resolutions,
+kernels and options, each run to steady state, with errors against de Vahl Davis (1983).
+
+    python3 scripts/study.py [--quick] [--ranks 2] [--out docs/study] [--runs out/study]
+                             [--only RA ...] [--force] [--bin PATH]
+
+Every run is `thermosph run cases/cavity_raRA_boussinesq.toml --set ...` under mpirun; a run
+whose summary.json exists is reused (so a long study can be continued), unless --force.
+Writes into --out, from the runs' summary.json files and final snapshots (nothing typed in):
+  study.csv, study.md          every run: errors in Nu, u_max, v_max, positions, wall time, ...
+  error_vs_time.png            |error| against wall time, log-log, one line per kernel/option
+  error_vs_resolution.png      |error| against particle spacing with the observed order
+  profiles_raRA.png            centre-line u, v, T and the hot-wall local Nu at the finest run
+--quick runs the smallest sizes (Ra = 1e3, a few minutes on 2 cores) so the study is tested.
+"""
+import argparse, csv, json, math, os, pathlib, subprocess, sys
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+BENCH = {}
+with open(ROOT / "cases" / "reference" / "de_vahl_davis_1983.csv") as f:
+    for row in csv.DictReader(line for line in f if not line.startswith("#")):
+        BENCH[float(row["Ra"])] = {k: float(v) for k, v in row.items()}
+
+# Kernel name -> h/dx used with it.
+KERNELS = {"wendland_c2": 1.3, "wendland_c4": 1.5, "quintic_spline": 1.0, "cubic_spline": 1.3}
+# Options relative to the shipped cases (shifting on, no background pressure).
+OPTIONS = {
+    "baseline": [],
+    "no_shifting": ["flow.shifting=0"],
+    "background_pressure": ["flow.background_pressure=0.02"],
+}
+
+FULL = {  # Ra -> resolutions; kernels and options as below
+    1e3: [20, 30, 40, 60],
+    1e4: [20, 30, 40, 60],
+    1e5: [40, 50, 70, 100],
+    1e6: [50, 70, 100, 150],
+}
+QUICK = {1e3: [12, 16, 24]}
+
+
+def plan(quick, only):
+    """(Ra, nx, kernel, option) of every run: all kernels at every size with the baseline, and
+    each option at the second size with the first kernel."""
+    sizes = QUICK if quick else FULL
+    kernels = ["wendland_c2", "quintic_spline"]
+    runs = []
+    for ra, nxs in sizes.items():
+        if only and ra not in only:
+            continue
+        for k in kernels:
+            runs += [(ra, nx, k, "baseline") for nx in nxs]
+        runs += [(ra, nxs[1], kernels[0], o) for o in OPTIONS if o != "baseline"]
+    return runs
+
+
+def tag(ra, nx, kernel, option):
+    return f"ra{ra:.0e}_nx{nx}_{kernel}_{option}".replace("+0", "")
+
+
+def run(ra, nx, kernel, option, a, env):
+    """The run's summary (None if it failed) and its folder; a failed run leaves failed.txt with
+    the solver's message, and is reused like a finished one."""
+    out = pathlib.Path(a.runs) / tag(ra, nx, kernel, option)
+    summary, failed = out / "summary.json", out / "failed.txt"
+    if not a.force:
+        if summary.exists():
+            return json.loads(summary.read_text()), out
+        if failed.exists():
+            return None, out
+    case = ROOT / "cases" / f"cavity_ra{ra:.0e}_boussinesq.toml".replace("+0", "")
+    sets = [f"resolution.nx={nx}", f"resolution.kernel=\"{kernel}\"", f"resolution.h_factor={KERNELS[kernel]}"] + OPTIONS[option]
+    cmd = ["mpirun", "--oversubscribe", "-n", str(a.ranks), a.bin, "run", str(case), "--out", str(out)]
+    cmd += [x for s in sets for x in ("--set", s)]
+    print(" ".join(cmd), flush=True)
+    failed.unlink(missing_ok=True)
+    summary.unlink(missing_ok=True)
+    r = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if r.returncode != 0:
+        why = [l for l in r.stderr.splitlines() if "error" in l] or r.stderr.splitlines()[-1:]
+        out.mkdir(parents=True, exist_ok=True)
+        failed.write_text(why[0] if why else f"exit {r.returncode}")
+        print("  failed:", failed.read_text(), flush=True)
+        return None, out
+    return json.loads(summary.read_text()), out
+
+
+def errors(s):
+    b = BENCH[round(s["rayleigh"], -int(math.floor(math.log10(s["rayleigh"]))))] if s["rayleigh"] > 0 else None
+    pct = lambda got, want: 100.0 * (got / want - 1.0)
+    return {
+        "Nu_err_%": pct(s["nu_hot"], b["Nu_mean"]),
+        "u_err_%": pct(s["u_max"], b["u_max_midx"]),
+        "v_err_%": pct(s["v_max"], b["v_max_midy"]),
+        "y_u_err": s["y_u_max"] - b["y_u_max"],
+        "x_v_err": s["x_v_max"] - b["x_v_max"],
+    }
+
+
+def wendland_c2(r, h):
+    q = r / h
+    t = 1.0 - 0.5 * q
+    import numpy as np
+    return np.where(q < 2.0, 7.0 / (4.0 * np.pi * h * h) * t**4 * (2.0 * q + 1.0), 0.0)
+
+
+def profiles(out):
+    """Centre-line u(y) on x = 1/2, v(x) and T(x) on y = 1/2, by Shepard interpolation with
+    Wendland C2 at h = 1.3 dx, and the hot-wall local Nu from a quadratic fit of T against x in
+    each row of fluid next to the wall; all in de Vahl Davis's units."""
+    import h5py, numpy as np
+    snaps = sorted(out.glob("snap_*.h5"))
+    with h5py.File(snaps[-1], "r") as f:
+        pos, vel, kind, temp = f["position"][:], f["velocity"][:], f["kind"][:], f["temperature"][:]
+    s = json.loads((out / "summary.json").read_text())
+    fluid = kind == 0
+    pos, vel, temp = pos[fluid], vel[fluid], temp[fluid]
+    n = int(round(math.sqrt(len(pos))))
+    dx, h = 1.0 / n, 1.3 / n
+    ys = np.linspace(0.5 * dx, 1.0 - 0.5 * dx, 200)  # between the outermost particle rows
+    def shepard(points, values):
+        d = np.linalg.norm(pos[None, :, :] - points[:, None, :], axis=2)
+        w = wendland_c2(d, h)
+        return (w * values[None, :]).sum(1) / w.sum(1)
+    u = shepard(np.stack([np.full_like(ys, 0.5), ys], 1), vel[:, 0])
+    v = shepard(np.stack([ys, np.full_like(ys, 0.5)], 1), vel[:, 1])
+    t = shepard(np.stack([ys, np.full_like(ys, 0.5)], 1), temp)
+    unit = 1.0 / s["velocity_unit"]
+    rows = np.round(pos[:, 1] / dx - 0.5).astype(int)
+    nu_y, nu = [], []
+    for j in range(n):
+        sel = (rows == j) & (pos[:, 0] < 3.5 * dx)
+        if sel.sum() >= 3:
+            x = pos[sel, 0]
+            A = np.stack([x, x * x], 1)
+            coef = np.linalg.lstsq(A, temp[sel] - 1.0, rcond=None)[0]
+            nu_y.append(pos[sel, 1].mean())
+            nu.append(-coef[0])
+    return {"y": ys, "u": u * unit, "v": v * unit, "T": t, "nu_y": np.array(nu_y), "nu": np.array(nu)}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--ranks", type=int, default=2)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "study"))
+    ap.add_argument("--runs", default=str(ROOT / "out" / "study"))
+    ap.add_argument("--only", type=float, nargs="*", help="Rayleigh numbers to run")
+    ap.add_argument("--force", action="store_true", help="rerun even where a summary exists")
+    ap.add_argument("--bin", default=str(ROOT / "target" / "release" / "thermosph"), help="the thermosph binary")
+    a = ap.parse_args()
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_btl="self,vader", OMPI_MCA_pml="ob1", OMPI_MCA_btl_vader_single_copy_mechanism="none")
+    rows, dirs = [], {}
+    for ra, nx, kernel, option in plan(a.quick, a.only):
+        s, out = run(ra, nx, kernel, option, a, env)
+        row = {"Ra": f"{ra:.0e}", "nx": nx, "kernel": kernel, "option": option}
+        if s is None:
+            row["status"] = "failed: " + (out / "failed.txt").read_text().strip().replace(",", ";")
+            rows.append(row)
+            continue
+        e = errors(s)
+        row.update({"status": "steady" if s["steady"] else "end time", "ranks": s["ranks"],
+                    "particles": s["particles"], "steps": s["steps"],
+                    "wall_s": round(s["wall_seconds"], 1), "Nu": round(s["nu_hot"], 4),
+                    "Nu_err_%": round(e["Nu_err_%"], 3), "u_max": round(s["u_max"], 3), "u_err_%": round(e["u_err_%"], 3),
+                    "v_max": round(s["v_max"], 3), "v_err_%": round(e["v_err_%"], 3),
+                    "y_u_err_dx": round(e["y_u_err"] * nx, 2), "x_v_err_dx": round(e["x_v_err"] * nx, 2)})
+        rows.append(row)
+        dirs[(ra, nx, kernel, option)] = out
+    fields = max((list(r) for r in rows), key=len)
+    outdir = pathlib.Path(a.out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    with open(outdir / "study.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    md = "| " + " | ".join(fields) + " |\n|" + "---|" * len(fields) + "\n"
+    md += "".join("| " + " | ".join(str(r.get(k, "")) for k in fields) + " |\n" for r in rows)
+    (outdir / "study.md").write_text(md)
+    print(md)
+    plots([r for r in rows if "Nu" in r], dirs, outdir)
+
+
+def plots(rows, dirs, outdir):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    ras = sorted({float(r["Ra"]) for r in rows})
+    metrics = [("Nu_err_%", "Nu"), ("u_err_%", "u_max"), ("v_err_%", "v_max")]
+    lines = sorted({(r["kernel"], r["option"]) for r in rows})
+    for name, xkey, xlabel in [("error_vs_time", "wall_s", "wall time (s)"), ("error_vs_resolution", "nx", "particle spacing dx/L")]:
+        fig, axes = plt.subplots(len(ras), 3, figsize=(13, 3.4 * len(ras)), squeeze=False)
+        for i, ra in enumerate(ras):
+            for k, (m, label) in enumerate(metrics):
+                ax = axes[i][k]
+                for kernel, option in lines:
+                    sel = sorted((r for r in rows if float(r["Ra"]) == ra and r["kernel"] == kernel and r["option"] == option), key=lambda r: r["nx"])
+                    if not sel:
+                        continue
+                    x = np.array([r[xkey] if xkey == "wall_s" else 1.0 / r["nx"] for r in sel], float)
+                    y = np.array([max(abs(r[m]), 1e-4) for r in sel])
+                    lab = f"{kernel}, {option}"
+                    if xkey == "nx" and len(sel) >= 2:
+                        order = np.polyfit(np.log(x), np.log(y), 1)[0]
+                        lab += f" (order {order:.2f})"
+                    ax.loglog(x, y, "o-", label=lab)
+                ax.set_title(f"Ra = {ra:.0e}: |{label} error|")
+                ax.set_xlabel(xlabel)
+                ax.set_ylabel("|error| (%)")
+                ax.grid(True, which="both", alpha=0.3)
+                ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(outdir / f"{name}.png", dpi=110)
+        plt.close(fig)
+    for ra in ras:
+        finest = max((k for k in dirs if k[0] == ra and k[3] == "baseline" and k[2] == "wendland_c2"), key=lambda k: k[1])
+        pr = profiles(dirs[finest])
+        b = BENCH[ra]
+        fig, ax = plt.subplots(1, 4, figsize=(16, 3.6))
+        ax[0].plot(pr["u"], pr["y"]); ax[0].plot([b["u_max_midx"]], [b["y_u_max"]], "k*", ms=12, label="de Vahl Davis max")
+        ax[0].set_xlabel("u on x = 1/2 (a/L)"); ax[0].set_ylabel("y/L")
+        ax[1].plot(pr["y"], pr["v"]); ax[1].plot([b["x_v_max"]], [b["v_max_midy"]], "k*", ms=12, label="de Vahl Davis max")
+        ax[1].set_xlabel("x/L"); ax[1].set_ylabel("v on y = 1/2 (a/L)")
+        ax[2].plot(pr["y"], pr["T"]); ax[2].set_xlabel("x/L"); ax[2].set_ylabel("T on y = 1/2")
+        ax[3].plot(pr["nu"], pr["nu_y"], label=f"mean {np.mean(pr['nu']):.3f}")
+        ax[3].axvline(b["Nu_max"], color="k", ls="--", label=f"de Vahl Davis max {b['Nu_max']}")
+        ax[3].set_xlabel("hot-wall local Nu"); ax[3].set_ylabel("y/L")
+        for x in (ax[0], ax[1], ax[3]):
+            x.legend(fontsize=7)
+        fig.suptitle(f"Ra = {ra:.0e}, {finest[1]} x {finest[1]}, {finest[2]}")
+        fig.tight_layout()
+        fig.savefig(outdir / f"profiles_ra{ra:.0e}.png".replace("+0", ""), dpi=110)
+        plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
