@@ -14,9 +14,10 @@ Writes into --out, from the runs' summary.json files and final snapshots (nothin
   profiles_raRA.png            centre-line u, v, T and the hot-wall local Nu at the finest run
 --quick runs the smallest sizes (Ra = 1e3, a few minutes on 2 cores) so the study is tested.
 """
-import argparse, csv, json, math, os, pathlib, subprocess, sys
+import argparse, csv, json, math, pathlib
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+from runs import BIN, ROOT, final_snapshot, run_case
+
 BENCH = {}
 with open(ROOT / "cases" / "reference" / "de_vahl_davis_1983.csv") as f:
     for row in csv.DictReader(line for line in f if not line.startswith("#")):
@@ -59,31 +60,11 @@ def tag(ra, nx, kernel, option):
     return f"ra{ra:.0e}_nx{nx}_{kernel}_{option}".replace("+0", "")
 
 
-def run(ra, nx, kernel, option, a, env):
-    """The run's summary (None if it failed) and its folder; a failed run leaves failed.txt with
-    the solver's message, and is reused like a finished one."""
+def run(ra, nx, kernel, option, a):
     out = pathlib.Path(a.runs) / tag(ra, nx, kernel, option)
-    summary, failed = out / "summary.json", out / "failed.txt"
-    if not a.force:
-        if summary.exists():
-            return json.loads(summary.read_text()), out
-        if failed.exists():
-            return None, out
     case = ROOT / "cases" / f"cavity_ra{ra:.0e}_boussinesq.toml".replace("+0", "")
     sets = [f"resolution.nx={nx}", f"resolution.kernel=\"{kernel}\"", f"resolution.h_factor={KERNELS[kernel]}"] + OPTIONS[option]
-    cmd = ["mpirun", "--oversubscribe", "-n", str(a.ranks), a.bin, "run", str(case), "--out", str(out)]
-    cmd += [x for s in sets for x in ("--set", s)]
-    print(" ".join(cmd), flush=True)
-    failed.unlink(missing_ok=True)
-    summary.unlink(missing_ok=True)
-    r = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    if r.returncode != 0:
-        why = [l for l in r.stderr.splitlines() if "error" in l] or r.stderr.splitlines()[-1:]
-        out.mkdir(parents=True, exist_ok=True)
-        failed.write_text(why[0] if why else f"exit {r.returncode}")
-        print("  failed:", failed.read_text(), flush=True)
-        return None, out
-    return json.loads(summary.read_text()), out
+    return run_case(case, out, sets, a.ranks, a.bin, a.force), out
 
 
 def errors(s):
@@ -109,13 +90,10 @@ def profiles(out):
     """Centre-line u(y) on x = 1/2, v(x) and T(x) on y = 1/2, by Shepard interpolation with
     Wendland C2 at h = 1.3 dx, and the hot-wall local Nu from a quadratic fit of T against x in
     each row of fluid next to the wall; all in de Vahl Davis's units."""
-    import h5py, numpy as np
-    snaps = sorted(out.glob("snap_*.h5"))
-    with h5py.File(snaps[-1], "r") as f:
-        pos, vel, kind, temp = f["position"][:], f["velocity"][:], f["kind"][:], f["temperature"][:]
+    import numpy as np
+    snap = final_snapshot(out)
+    pos, vel, temp = snap["position"], snap["velocity"], snap["temperature"]
     s = json.loads((out / "summary.json").read_text())
-    fluid = kind == 0
-    pos, vel, temp = pos[fluid], vel[fluid], temp[fluid]
     n = int(round(math.sqrt(len(pos))))
     dx, h = 1.0 / n, 1.3 / n
     ys = np.linspace(0.5 * dx, 1.0 - 0.5 * dx, 200)  # between the outermost particle rows
@@ -148,13 +126,11 @@ def main():
     ap.add_argument("--runs", default=str(ROOT / "out" / "study"))
     ap.add_argument("--only", type=float, nargs="*", help="Rayleigh numbers to run")
     ap.add_argument("--force", action="store_true", help="rerun even where a summary exists")
-    ap.add_argument("--bin", default=str(ROOT / "target" / "release" / "thermosph"), help="the thermosph binary")
+    ap.add_argument("--bin", default=BIN, help="the thermosph binary")
     a = ap.parse_args()
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_btl="self,vader", OMPI_MCA_pml="ob1", OMPI_MCA_btl_vader_single_copy_mechanism="none")
     rows, dirs = [], {}
     for ra, nx, kernel, option in plan(a.quick, a.only):
-        s, out = run(ra, nx, kernel, option, a, env)
+        s, out = run(ra, nx, kernel, option, a)
         row = {"Ra": f"{ra:.0e}", "nx": nx, "kernel": kernel, "option": option}
         if s is None:
             row["status"] = "failed: " + (out / "failed.txt").read_text().strip().replace(",", ";")

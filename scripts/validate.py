@@ -4,28 +4,27 @@
     python3 scripts/validate.py [--ranks 2] [--out out/validate] [CASE.toml ...]
 
 Default cases: the four Boussinesq cavities in cases/. Writes OUT/validation.md and
-OUT/validation.csv from the runs' summary.json files (nothing is typed in).
+OUT/validation.csv from the runs' summary.json files (nothing is typed in). A run whose
+summary.json exists is reused unless --force.
 """
-import argparse, csv, json, os, pathlib, subprocess, sys
+import argparse, csv, pathlib, sys
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+from runs import ROOT, run_case
+
 ap = argparse.ArgumentParser()
 ap.add_argument("cases", nargs="*")
 ap.add_argument("--ranks", type=int, default=2)
 ap.add_argument("--out", default=str(ROOT / "out" / "validate"))
 ap.add_argument("--set", action="append", default=[], help="key=value passed to every run")
+ap.add_argument("--force", action="store_true", help="rerun even where a summary exists")
 a = ap.parse_args()
 cases = a.cases or sorted(str(p) for p in (ROOT / "cases").glob("cavity_ra1e*_boussinesq.toml"))
-env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-           OMPI_MCA_btl="self,vader", OMPI_MCA_pml="ob1", OMPI_MCA_btl_vader_single_copy_mechanism="none")
 rows = []
 for case in cases:
     out = pathlib.Path(a.out) / pathlib.Path(case).stem
-    cmd = ["mpirun", "--oversubscribe", "-n", str(a.ranks), str(ROOT / "target/release/thermosph"),
-           "run", case, "--out", str(out)] + [x for s in a.set for x in ("--set", s)]
-    print(" ".join(cmd), flush=True)
-    subprocess.run(cmd, check=True, env=env)
-    s = json.load(open(out / "summary.json"))
+    s = run_case(case, out, a.set, a.ranks, force=a.force)
+    if s is None:
+        sys.exit(f"{case}: {(out / 'failed.txt').read_text()}")
     r = s.get("reference") or {}
     err = lambda got, key: 100.0 * (got / r[key] - 1.0) if key in r else float("nan")
     rows.append({

@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+"""The seed paper's comparison at Ra = 1e5 (its Figure 1): T, u and v at the end of the run for
+the Boussinesq body force (top row), the paper's modified equation of state (middle row) and the
+thermal-expansion equation of state (bottom row), with their Nu and velocity maxima side by side.
+
+    python3 scripts/figure1.py [--ranks 2] [--out docs/figure1] [--runs out/figure1]
+                               [--modified-end-time 133] [--force]
+
+Runs the three shipped Ra = 1e5 cases (reused where their summary.json exists). The modified
+EOS does not settle to the solver's steady test, so its run ends at --modified-end-time
+(default 0.5 L^2/a). Writes OUT/figure1.png and OUT/models.md, OUT/models.csv.
+"""
+import argparse, csv, pathlib
+
+from runs import BIN, ROOT, final_snapshot, run_case
+
+MODELS = [
+    ("Boussinesq", "cavity_ra1e5_boussinesq.toml"),
+    ("modified EOS", "cavity_ra1e5_modified_eos.toml"),
+    ("thermal-expansion EOS", "cavity_ra1e5_thermal_expansion.toml"),
+]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ranks", type=int, default=2)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "figure1"))
+    ap.add_argument("--runs", default=str(ROOT / "out" / "figure1"))
+    ap.add_argument("--modified-end-time", type=float, default=133.0, help="s, free-fall units of that case")
+    ap.add_argument("--bin", default=BIN)
+    ap.add_argument("--force", action="store_true")
+    a = ap.parse_args()
+    rows, fields = [], []
+    for name, case in MODELS:
+        out = pathlib.Path(a.runs) / pathlib.Path(case).stem
+        sets = [f"run.end_time={a.modified_end_time}"] if "modified" in case else []
+        s = run_case(ROOT / "cases" / case, out, sets, a.ranks, a.bin, a.force)
+        if s is None:
+            raise SystemExit(f"{case}: {(out / 'failed.txt').read_text()}")
+        ref = s["reference"]
+        rows.append({"model": name, "steady": s["steady"], "time_L2/a": round(s["time"] * s["velocity_unit"], 3),
+                     "steps": s["steps"], "Nu_hot": round(s["nu_hot"], 3), "Nu_cold": round(s["nu_cold"], 3),
+                     "u_max": round(s["u_max"], 2), "y_u_max": round(s["y_u_max"], 3),
+                     "v_max": round(s["v_max"], 2), "x_v_max": round(s["x_v_max"], 4)})
+        snap = final_snapshot(out)
+        snap["velocity"] = snap["velocity"] / s["velocity_unit"]
+        fields.append((name, snap))
+    rows.append({"model": "de Vahl Davis 1983", "steady": "", "time_L2/a": "", "steps": "", "Nu_hot": ref["nu"], "Nu_cold": ref["nu"],
+                 "u_max": ref["u_max"], "y_u_max": ref["y_u_max"], "v_max": ref["v_max"], "x_v_max": ref["x_v_max"]})
+    outdir = pathlib.Path(a.out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    with open(outdir / "models.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    md = "| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]) + "\n"
+    md += "".join("| " + " | ".join(str(v) for v in r.values()) + " |\n" for r in rows)
+    (outdir / "models.md").write_text(md)
+    print(md)
+    plot(fields, outdir / "figure1.png")
+
+
+def plot(fields, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(fields), 3, figsize=(12, 3.8 * len(fields)), squeeze=False)
+    for row, (name, snap) in enumerate(fields):
+        x, y = snap["position"][:, 0], snap["position"][:, 1]
+        for col, (values, label, cmap) in enumerate([(snap["temperature"], "T", "coolwarm"),
+                                                     (snap["velocity"][:, 0], "u (a/L)", "RdBu_r"),
+                                                     (snap["velocity"][:, 1], "v (a/L)", "RdBu_r")]):
+            ax = axes[row][col]
+            lim = max(abs(values.min()), abs(values.max()))
+            norm = dict(vmin=0.0, vmax=1.0) if col == 0 else dict(vmin=-lim, vmax=lim)
+            tc = ax.tripcolor(x, y, values, shading="gouraud", cmap=cmap, **norm)
+            ax.set_aspect("equal")
+            ax.set_xlim(0, 1)
+            ax.set_ylim(0, 1)
+            ax.set_title(f"{name}: {label}")
+            fig.colorbar(tc, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

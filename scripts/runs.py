@@ -1,0 +1,43 @@
+"""Running thermosph from the scripts: one case under mpirun into its own folder, reused when
+its summary.json (or a recorded failure) is already there."""
+import json, os, pathlib, subprocess
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+BIN = str(ROOT / "target" / "release" / "thermosph")
+ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+           OMPI_MCA_btl="self,vader", OMPI_MCA_pml="ob1", OMPI_MCA_btl_vader_single_copy_mechanism="none")
+
+
+def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
+    """Run `case` with `--set` overrides `sets` into `out` on `ranks` ranks. Returns the summary,
+    or None when the run failed; a failure leaves failed.txt with the solver's message and is
+    reused like a finished run unless `force`."""
+    out = pathlib.Path(out)
+    summary, failed = out / "summary.json", out / "failed.txt"
+    if not force:
+        if summary.exists():
+            return json.loads(summary.read_text())
+        if failed.exists():
+            return None
+    cmd = ["mpirun", "--oversubscribe", "-n", str(ranks), binary, "run", str(case), "--out", str(out)]
+    cmd += [x for s in sets for x in ("--set", s)]
+    print(" ".join(cmd), flush=True)
+    failed.unlink(missing_ok=True)
+    summary.unlink(missing_ok=True)
+    r = subprocess.run(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if r.returncode != 0:
+        why = [l for l in r.stderr.splitlines() if "error" in l] or r.stderr.splitlines()[-1:]
+        out.mkdir(parents=True, exist_ok=True)
+        failed.write_text(why[0] if why else f"exit {r.returncode}")
+        print("  failed:", failed.read_text(), flush=True)
+        return None
+    return json.loads(summary.read_text())
+
+
+def final_snapshot(out):
+    """Particle fields of the last snapshot in `out` (fluid only), as numpy arrays."""
+    import h5py
+    snaps = sorted(pathlib.Path(out).glob("snap_*.h5"))
+    with h5py.File(snaps[-1], "r") as f:
+        fluid = f["kind"][:] == 0
+        return {k: f[k][:][fluid] for k in ("position", "velocity", "temperature") if k in f}
