@@ -30,6 +30,7 @@ OPTIONS = {
     "baseline": [],
     "no_shifting": ["flow.shifting=0"],
     "background_pressure": ["flow.background_pressure=0.02"],
+    "mirror_adiabatic": ["thermal.adiabatic_walls=\"mirror\""],
 }
 
 FULL = {  # Ra -> resolutions; kernels and options as below

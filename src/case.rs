@@ -191,6 +191,21 @@ pub struct Thermal {
     pub initial_temperature: f64,
     /// Reference temperature T0 of buoyancy and the modified EOS (K); default the initial one.
     pub reference_temperature: Option<f64>,
+    /// Adiabatic walls in the conduction sum: "average" (default; wall particles carry the
+    /// conduction-weighted fluid temperature) or "mirror" (mirror images of the fluid instead).
+    #[serde(default)]
+    pub adiabatic_walls: AdiabaticWalls,
+}
+
+/// How adiabatic walls enter heat conduction.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdiabaticWalls {
+    /// Wall particles at the conduction-weighted average of the fluid next to them.
+    #[default]
+    Average,
+    /// Mirror images of the fluid pairs across the wall surface.
+    Mirror,
 }
 
 /// How heat drives flow.

@@ -125,6 +125,8 @@ pub struct Params {
     pub shifting: f64,
     /// Heat transport on.
     pub thermal: bool,
+    /// Adiabatic walls by mirror pairs in the conduction sum.
+    pub mirror_adiabatic: bool,
     /// Momentum equation on.
     pub flow: bool,
     /// End time (s).
@@ -190,6 +192,9 @@ impl Params {
         }
         if self.thermal {
             e.push("heat conduction".into());
+            if self.mirror_adiabatic {
+                e.push("mirrored adiabatic walls".into());
+            }
         }
         e
     }
@@ -579,6 +584,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         body,
         shifting,
         thermal,
+        mirror_adiabatic: case.thermal.as_ref().is_some_and(|t| t.adiabatic_walls == crate::case::AdiabaticWalls::Mirror),
         flow,
         end_time,
         max_steps: run.max_steps,

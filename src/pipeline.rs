@@ -182,7 +182,9 @@ impl Stage for Conduction {
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport) {
         let prm = &self.prm;
-        physics::cleary1999_conduction::heat_conduction(p, nb, prm.mass, prm.k, prm.laplacian_scale, prm.h, &prm.walls, &mut report.wall_heat);
+        crate::with_kernel!(prm.kernel, prm.h, k => physics::cleary1999_conduction::heat_conduction(
+            &k, p, nb, prm.mass, prm.k, prm.laplacian_scale, &prm.walls, prm.mirror_adiabatic, &mut report.wall_heat
+        ));
     }
 }
 

@@ -86,7 +86,16 @@ const ADIABATIC_BOX: &str = r#"
 
 #[test]
 fn thermal_energy_is_conserved_with_adiabatic_walls() {
-    let prm = params(ADIABATIC_BOX);
+    conserves_thermal_energy(ADIABATIC_BOX);
+}
+
+#[test]
+fn thermal_energy_is_conserved_with_mirrored_adiabatic_walls() {
+    conserves_thermal_energy(&ADIABATIC_BOX.replace("initial_temperature = 0.5", "initial_temperature = 0.5\n    adiabatic_walls = \"mirror\""));
+}
+
+fn conserves_thermal_energy(text: &str) {
+    let prm = params(text);
     let mut p = initial_particles(&prm);
     // Hot left half, cold right half: heat flows and buoyancy stirs the fluid. Jittered
     // positions make the number density uneven, so only exact pair antisymmetry conserves.

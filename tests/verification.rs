@@ -86,16 +86,15 @@ impl CompositeSlab {
 
 /// The slab in SPH: `nx` particles across, periodic along y with six rows, the right half
 /// 100 times less conductive. Returns the RMS error of T against the series at each time.
-fn slab_errors(nx: usize, exact: &CompositeSlab, times: &[f64]) -> Vec<f64> {
-    let prm = shipped(
-        "slab_conduction_jump.toml",
-        &[
-            format!("resolution.nx={nx}"),
-            format!("geometry.height={}", 6.0 / nx as f64),
-            format!("fluid.conductivity={}", exact.k1),
-            format!("regions=[{{ x = [{}, 2.0], conductivity = {} }}]", exact.a, exact.k2),
-        ],
-    );
+fn slab_errors(nx: usize, exact: &CompositeSlab, times: &[f64], lateral: &[&str]) -> Vec<f64> {
+    let mut sets = vec![
+        format!("resolution.nx={nx}"),
+        format!("geometry.height={}", 6.0 / nx as f64),
+        format!("fluid.conductivity={}", exact.k1),
+        format!("regions=[{{ x = [{}, 2.0], conductivity = {} }}]", exact.a, exact.k2),
+    ];
+    sets.extend(lateral.iter().map(|s| s.to_string()));
+    let prm = shipped("slab_conduction_jump.toml", &sets);
     let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
     times
         .iter()
@@ -120,7 +119,7 @@ fn slab_errors(nx: usize, exact: &CompositeSlab, times: &[f64]) -> Vec<f64> {
 
 /// The SPH slab at nx = 20, 40, 80 against the series at `times`: every finest RMS error below
 /// `max_error` and the overall observed order (20 -> 80) above `min_order`.
-fn slab_converges(k2: f64, times: &[f64], max_error: f64, min_order: f64) {
+fn slab_converges(k2: f64, times: &[f64], lateral: &[&str], max_error: f64, min_order: f64) {
     // Modes up to lambda = 60 decay by exp(-70) or more by t = 0.02. With many more modes the
     // series reproduces the initial state T = 0 (it converges slowly there).
     let exact = CompositeSlab::new(1.0, k2, 0.5, 60.0);
@@ -129,7 +128,7 @@ fn slab_converges(k2: f64, times: &[f64], max_error: f64, min_order: f64) {
         assert!(fine.at(x, 0.0).abs() < 1e-2, "series at t = 0, x = {x}: {}", fine.at(x, 0.0));
         assert!((fine.at(x, 0.02) - exact.at(x, 0.02)).abs() < 1e-12, "truncation at x = {x}");
     }
-    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| slab_errors(nx, &exact, times)).collect();
+    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| slab_errors(nx, &exact, times, lateral)).collect();
     for (k, &t) in times.iter().enumerate() {
         let e: Vec<f64> = errors.iter().map(|e| e[k]).collect();
         let overall = (e[0] / e[2]).log2() / 2.0;
@@ -141,7 +140,15 @@ fn slab_converges(k2: f64, times: &[f64], max_error: f64, min_order: f64) {
 
 #[test]
 fn transient_conduction_in_one_material_converges_at_second_order() {
-    slab_converges(1.0, &[0.02, 0.2], 1e-4, 1.9);
+    slab_converges(1.0, &[0.02, 0.2], &[], 1e-4, 1.9);
+}
+
+/// The same slab between adiabatic bottom and top walls with mirror images (not periodic):
+/// the zero-flux condition is exact, so it converges like the periodic slab.
+#[test]
+fn transient_conduction_between_mirrored_adiabatic_walls_converges_at_second_order() {
+    let lateral = ["geometry.periodic_y=false", "walls.bottom={}", "walls.top={}", "thermal.adiabatic_walls=\"mirror\""];
+    slab_converges(1.0, &[0.02, 0.2], &lateral, 1e-4, 1.9);
 }
 
 /// Across a 1:100 jump the harmonic-mean pair conductivity is exact only for pairs that
@@ -150,7 +157,7 @@ fn transient_conduction_in_one_material_converges_at_second_order() {
 #[test]
 fn transient_conduction_across_a_conductivity_jump_converges_to_the_series_solution() {
     // By t = 0.2 the heat has crossed into the poor conductor over several spacings.
-    slab_converges(0.01, &[0.2, 1.0], 2e-3, 1.0);
+    slab_converges(0.01, &[0.2, 1.0], &[], 2e-3, 1.0);
 }
 
 /// Start-up of Poiseuille flow between walls at x = 0 and x = 1, periodic along y, driven by
