@@ -9,13 +9,18 @@ use crate::math::{Vector, DIM};
 
 /// Neighbour lists of the owned particles, in compressed-row form, with the kernel value
 /// W(r_ij) and F_ij = (dW/dr)/r_ij of every pair (grad_i W_ij = F_ij r_ij), computed once per
-/// step since positions are fixed between drifts.
+/// step since positions are fixed between drifts. Rebuilding reuses every buffer.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbours {
     start: Vec<usize>,
     list: Vec<u32>,
     w: Vec<f64>,
     f: Vec<f64>,
+    /// Scratch: cell of each particle, linear cell index, cell starts, particles by cell.
+    cells: Vec<[i64; DIM]>,
+    linear: Vec<usize>,
+    cell_start: Vec<usize>,
+    sorted: Vec<u32>,
 }
 
 impl Neighbours {
@@ -40,22 +45,33 @@ impl Neighbours {
     /// Lists for the first `n_owned` of `pos`, candidates from all of `pos` within the kernel
     /// support; `origin` fixes the global cell grid (cells of edge the support radius).
     pub fn build<K: Kernel>(kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) -> Self {
+        let mut nb = Self::default();
+        nb.rebuild(kernel, pos, gid, n_owned, origin);
+        nb
+    }
+
+    /// `build` into the existing buffers.
+    pub fn rebuild<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
         let radius = kernel.support();
-        let cell_of = |x: &Vector| -> [i64; DIM] {
-            std::array::from_fn(|d| ((x[d] - origin[d]) / radius).floor() as i64)
-        };
-        let cells: Vec<[i64; DIM]> = pos.iter().map(cell_of).collect();
+        self.start.clear();
+        self.list.clear();
+        self.w.clear();
+        self.f.clear();
+        if pos.is_empty() {
+            self.start.resize(n_owned + 1, 0);
+            return;
+        }
+        self.cells.clear();
+        self.cells.extend(pos.iter().map(|x| std::array::from_fn(|d| ((x[d] - origin[d]) / radius).floor() as i64)));
         let (mut lo, mut hi) = ([i64::MAX; DIM], [i64::MIN; DIM]);
-        for c in &cells {
+        for c in &self.cells {
             for d in 0..DIM {
                 lo[d] = lo[d].min(c[d]);
                 hi[d] = hi[d].max(c[d]);
             }
         }
-        if pos.is_empty() {
-            return Self { start: vec![0; n_owned + 1], ..Default::default() };
-        }
         let extent: [usize; DIM] = std::array::from_fn(|d| (hi[d] - lo[d] + 1) as usize);
+        // x varies fastest, so the cells of one stencil row are contiguous.
         let linear = |c: &[i64; DIM]| -> usize {
             let mut idx = 0usize;
             for d in (0..DIM).rev() {
@@ -65,59 +81,65 @@ impl Neighbours {
         };
         let ncells: usize = extent.iter().product();
         // Counting sort by cell, then by global id inside each cell.
-        let mut cell_start = vec![0usize; ncells + 1];
-        let lin: Vec<usize> = cells.iter().map(linear).collect();
-        for &l in &lin {
-            cell_start[l + 1] += 1;
+        self.linear.clear();
+        self.linear.extend(self.cells.iter().map(linear));
+        self.cell_start.clear();
+        self.cell_start.resize(ncells + 1, 0);
+        for &l in &self.linear {
+            self.cell_start[l + 1] += 1;
         }
         for k in 0..ncells {
-            cell_start[k + 1] += cell_start[k];
+            self.cell_start[k + 1] += self.cell_start[k];
         }
-        let mut fill = cell_start.clone();
-        let mut sorted = vec![0u32; pos.len()];
-        for (i, &l) in lin.iter().enumerate() {
-            sorted[fill[l]] = i as u32;
-            fill[l] += 1;
+        self.sorted.clear();
+        self.sorted.resize(pos.len(), 0);
+        {
+            let mut fill = self.cell_start.clone();
+            for (i, &l) in self.linear.iter().enumerate() {
+                self.sorted[fill[l]] = i as u32;
+                fill[l] += 1;
+            }
         }
         for k in 0..ncells {
-            sorted[cell_start[k]..cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
+            self.sorted[self.cell_start[k]..self.cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
         }
 
-        let offsets = stencil();
+        let rows = stencil_rows();
         let r2 = radius * radius;
-        let mut start = Vec::with_capacity(n_owned + 1);
-        let mut list = Vec::with_capacity(n_owned * 32);
-        let mut w = Vec::with_capacity(n_owned * 32);
-        let mut f = Vec::with_capacity(n_owned * 32);
-        start.push(0);
+        self.start.push(0);
         for i in 0..n_owned {
-            let ci = cells[i];
-            for off in &offsets {
-                let c: [i64; DIM] = std::array::from_fn(|d| ci[d] + off[d]);
-                if (0..DIM).any(|d| c[d] < lo[d] || c[d] > hi[d]) {
+            let ci = self.cells[i];
+            let xi = pos[i];
+            for off in &rows {
+                // The row of cells x - 1 ..= x + 1 at this offset in the other dimensions.
+                let mut first: [i64; DIM] = std::array::from_fn(|d| ci[d] + off[d]);
+                if (1..DIM).any(|d| first[d] < lo[d] || first[d] > hi[d]) {
                     continue;
                 }
-                let l = linear(&c);
-                for &j in &sorted[cell_start[l]..cell_start[l + 1]] {
-                    let d2 = (pos[i] - pos[j as usize]).norm_squared();
+                let mut last = first;
+                first[0] = (ci[0] - 1).max(lo[0]);
+                last[0] = (ci[0] + 1).min(hi[0]);
+                let range = self.cell_start[linear(&first)]..self.cell_start[linear(&last) + 1];
+                for &j in &self.sorted[range] {
+                    let d2 = (xi - pos[j as usize]).norm_squared();
                     if d2 < r2 {
                         let (wk, fk) = kernel.w_and_f(d2.sqrt());
-                        list.push(j);
-                        w.push(wk);
-                        f.push(fk);
+                        self.list.push(j);
+                        self.w.push(wk);
+                        self.f.push(fk);
                     }
                 }
             }
-            start.push(list.len());
+            self.start.push(self.list.len());
         }
-        Self { start, list, w, f }
     }
 }
 
-/// The 3^d cell offsets in a fixed order (last dimension slowest).
-fn stencil() -> Vec<[i64; DIM]> {
+/// The 3^(d-1) offsets in the dimensions after x, in a fixed order (last dimension slowest);
+/// with x -1, 0, 1 inside each row this is the 3^d stencil in linear cell order.
+fn stencil_rows() -> Vec<[i64; DIM]> {
     let mut out = vec![[0i64; DIM]];
-    for d in 0..DIM {
+    for d in 1..DIM {
         out = out
             .into_iter()
             .flat_map(|o| (-1..=1).map(move |s| {

@@ -103,7 +103,8 @@ impl<D: Domain> Solver<D> {
         self.t_exchange += t.elapsed();
         let t = Instant::now();
         let (p, origin) = (&self.p, self.prm.origin());
-        self.nb = crate::with_kernel!(self.prm.kernel, self.prm.h, k => Neighbours::build(&k, &p.pos, &p.gid, p.n_owned, origin));
+        let nb = &mut self.nb;
+        crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.rebuild(&k, &p.pos, &p.gid, p.n_owned, origin));
         self.t_neighbours += t.elapsed();
         let n = self.p.n_owned;
         if let Some(a) = &mut self.p.acc {
