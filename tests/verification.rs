@@ -5,7 +5,8 @@ use thermosph::case;
 use thermosph::domain::SerialDomain;
 use thermosph::kernel::{Kernel, WendlandC2};
 use thermosph::params::{self, Params};
-use thermosph::particles::FLUID;
+use thermosph::math::Vector;
+use thermosph::particles::{Particles, FLUID};
 use thermosph::setup::initial_particles;
 use thermosph::solver::Solver;
 
@@ -15,6 +16,24 @@ fn shipped(name: &str, overrides: &[String]) -> Params {
     let c = case::parse(&text, overrides).expect("case parses");
     let keys: Vec<String> = overrides.iter().map(|o| o.split('=').next().unwrap().to_string()).collect();
     params::derive(&c, &text, &keys).expect("case is valid")
+}
+
+/// Run the scene from its initial state, landing exactly on each of `times`, and return there
+/// the root mean square of `error(particles, i, time)` over the fluid particles.
+fn rms_errors(prm: &Params, times: &[f64], error: impl Fn(&Particles, usize, f64) -> f64) -> Vec<f64> {
+    let mut s = Solver::new(prm.clone(), initial_particles(prm), SerialDomain).unwrap();
+    times
+        .iter()
+        .map(|&t_end| {
+            while s.time < t_end {
+                s.dt = s.dt.min(t_end - s.time);
+                s.advance().unwrap();
+            }
+            let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
+            let sq: f64 = fluid.iter().map(|&i| error(&s.p, i, s.time).powi(2)).sum();
+            (sq / fluid.len() as f64).sqrt()
+        })
+        .collect()
 }
 
 /// Observed order of convergence from errors at successive doublings of resolution.
@@ -95,26 +114,7 @@ fn slab_errors(nx: usize, exact: &CompositeSlab, times: &[f64], lateral: &[&str]
     ];
     sets.extend(lateral.iter().map(|s| s.to_string()));
     let prm = shipped("slab_conduction_jump.toml", &sets);
-    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
-    times
-        .iter()
-        .map(|&t_end| {
-            // Land exactly on t_end.
-            while s.time < t_end {
-                s.dt = s.dt.min(t_end - s.time);
-                s.advance().unwrap();
-            }
-            let t = s.p.temp.as_ref().unwrap();
-            let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
-            if std::env::var("SLAB_DEBUG").is_ok() {
-                for &i in fluid.iter().filter(|&&i| (s.p.pos[i].y - 10.0 / nx as f64).abs() < 0.6 / nx as f64) {
-                    println!("{nx} {t_end} {:.4} {:.6} {:.6}", s.p.pos[i].x, t[i], exact.at(s.p.pos[i].x, s.time));
-                }
-            }
-            let sq: f64 = fluid.iter().map(|&i| (t[i] - exact.at(s.p.pos[i].x, s.time)).powi(2)).sum();
-            (sq / fluid.len() as f64).sqrt()
-        })
-        .collect()
+    rms_errors(&prm, times, |p, i, time| p.temp.as_ref().unwrap()[i] - exact.at(p.pos[i].x, time))
 }
 
 /// The SPH slab at nx = 20, 40, 80 against the series at `times`: every finest RMS error below
@@ -173,19 +173,8 @@ fn poiseuille_errors(nx: usize, times: &[f64]) -> Vec<f64> {
         -g / (2.0 * nu) * x * (1.0 - x) + series
     };
     let v_max = g / (8.0 * nu);
-    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
-    times
-        .iter()
-        .map(|&t_end| {
-            while s.time < t_end {
-                s.dt = s.dt.min(t_end - s.time);
-                s.advance().unwrap();
-            }
-            let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
-            let sq: f64 = fluid.iter().map(|&i| (s.p.vel[i].y - exact(s.p.pos[i].x, s.time)).powi(2) + s.p.vel[i].x.powi(2)).sum();
-            (sq / fluid.len() as f64).sqrt() / v_max
-        })
-        .collect()
+    let err = |p: &Particles, i: usize, time: f64| (p.vel[i] - Vector::new(0.0, exact(p.pos[i].x, time))).norm() / v_max;
+    rms_errors(&prm, times, err)
 }
 
 #[test]
