@@ -3,7 +3,7 @@
 kernels and options, each run to steady state, with errors against de Vahl Davis (1983).
 
     python3 scripts/study.py [--quick] [--ranks 2] [--out docs/study] [--runs out/study]
-                             [--only RA ...] [--force] [--bin PATH]
+                             [--only RA ...] [--force] [--existing] [--bin PATH]
 
 Every run is `thermosph run cases/cavity_raRA_boussinesq.toml --set ...` under mpirun; a run
 whose summary.json exists is reused (so a long study can be continued), unless --force.
@@ -12,6 +12,7 @@ Writes into --out, from the runs' summary.json files and final snapshots (nothin
   error_vs_time.png            |error| against wall time, log-log, one line per kernel/option
   error_vs_resolution.png      |error| against particle spacing with the observed order
   profiles_raRA.png            centre-line u, v, T and the hot-wall local Nu at the finest run
+--existing tabulates and plots only the runs already done (a study in progress).
 --quick runs the smallest sizes (Ra = 1e3, a few minutes on 2 cores) so the study is tested.
 """
 import argparse, csv, json, math, pathlib
@@ -63,6 +64,8 @@ def tag(ra, nx, kernel, option):
 
 def run(ra, nx, kernel, option, a):
     out = pathlib.Path(a.runs) / tag(ra, nx, kernel, option)
+    if a.existing and not (out / "summary.json").exists() and not (out / "failed.txt").exists():
+        return "missing", out
     case = ROOT / "cases" / f"cavity_ra{ra:.0e}_boussinesq.toml".replace("+0", "")
     sets = [f"resolution.nx={nx}", f"resolution.kernel=\"{kernel}\"", f"resolution.h_factor={KERNELS[kernel]}"] + OPTIONS[option]
     return run_case(case, out, sets, a.ranks, a.bin, a.force), out
@@ -128,10 +131,13 @@ def main():
     ap.add_argument("--only", type=float, nargs="*", help="Rayleigh numbers to run")
     ap.add_argument("--force", action="store_true", help="rerun even where a summary exists")
     ap.add_argument("--bin", default=BIN, help="the thermosph binary")
+    ap.add_argument("--existing", action="store_true", help="tabulate the runs already done, start none")
     a = ap.parse_args()
     rows, dirs = [], {}
     for ra, nx, kernel, option in plan(a.quick, a.only):
         s, out = run(ra, nx, kernel, option, a)
+        if s == "missing":
+            continue
         row = {"Ra": f"{ra:.0e}", "nx": nx, "kernel": kernel, "option": option}
         if s is None:
             row["status"] = "failed: " + (out / "failed.txt").read_text().strip().replace(",", ";")
@@ -146,6 +152,8 @@ def main():
                     "y_u_err_dx": round(e["y_u_err"] * nx, 2), "x_v_err_dx": round(e["x_v_err"] * nx, 2)})
         rows.append(row)
         dirs[(ra, nx, kernel, option)] = out
+    if not rows:
+        raise SystemExit("no runs to tabulate yet")
     fields = max((list(r) for r in rows), key=len)
     outdir = pathlib.Path(a.out)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -193,7 +201,10 @@ def plots(rows, dirs, outdir):
         fig.savefig(outdir / f"{name}.png", dpi=110)
         plt.close(fig)
     for ra in ras:
-        finest = max((k for k in dirs if k[0] == ra and k[3] == "baseline" and k[2] == "wendland_c2"), key=lambda k: k[1])
+        done = [k for k in dirs if k[0] == ra and k[3] == "baseline" and k[2] == "wendland_c2"]
+        if not done:
+            continue
+        finest = max(done, key=lambda k: k[1])
         pr = profiles(dirs[finest])
         b = BENCH[ra]
         fig, ax = plt.subplots(1, 4, figsize=(16, 3.6))
