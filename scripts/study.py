@@ -44,8 +44,8 @@ QUICK = {1e3: [12, 16, 24]}
 
 
 def plan(quick, only):
-    """(Ra, nx, kernel, option) of every run: all kernels at every size with the baseline, and
-    each option at the second size with the first kernel."""
+    """(Ra, nx, kernel, option) of every run: both kernels and the mirrored adiabatic walls at
+    every size, and the other options at the second size with the first kernel."""
     sizes = QUICK if quick else FULL
     kernels = ["wendland_c2", "quintic_spline"]
     runs = []
@@ -54,7 +54,8 @@ def plan(quick, only):
             continue
         for k in kernels:
             runs += [(ra, nx, k, "baseline") for nx in nxs]
-        runs += [(ra, nxs[1], kernels[0], o) for o in OPTIONS if o != "baseline"]
+        runs += [(ra, nx, kernels[0], "mirror_adiabatic") for nx in nxs]
+        runs += [(ra, nxs[1], kernels[0], o) for o in OPTIONS if o not in ("baseline", "mirror_adiabatic")]
     return runs
 
 
