@@ -4,7 +4,7 @@ the Boussinesq body force (top row), the paper's modified equation of state (mid
 thermal-expansion equation of state (bottom row), with their Nu and velocity maxima side by side.
 
     python3 scripts/figure1.py [--ranks 2] [--out docs/figure1] [--runs out/figure1]
-                               [--modified-end-time 133] [--force]
+                               [--modified-end-time 133] [--force] [--existing]
 
 Runs the three shipped Ra = 1e5 cases (reused where their summary.json exists). The modified
 EOS does not settle to the solver's steady test, so its run ends at --modified-end-time
@@ -29,11 +29,15 @@ def main():
     ap.add_argument("--modified-end-time", type=float, default=133.0, help="s, free-fall units of that case")
     ap.add_argument("--bin", default=BIN)
     ap.add_argument("--force", action="store_true")
+    ap.add_argument("--existing", action="store_true", help="use the runs already done, start none")
     a = ap.parse_args()
     rows, fields = [], []
     for name, case in MODELS:
         out = pathlib.Path(a.runs) / pathlib.Path(case).stem
         sets = [f"run.end_time={a.modified_end_time}"] if "modified" in case else []
+        if a.existing and not (out / "summary.json").exists():
+            print(f"{name}: no finished run in {out}, left out")
+            continue
         s = run_case(ROOT / "cases" / case, out, sets, a.ranks, a.bin, a.force)
         if s is None:
             raise SystemExit(f"{case}: {(out / 'failed.txt').read_text()}")

@@ -26,12 +26,13 @@ with open(ROOT / "cases" / "reference" / "de_vahl_davis_1983.csv") as f:
 
 # Kernel name -> h/dx used with it.
 KERNELS = {"wendland_c2": 1.3, "wendland_c4": 1.5, "quintic_spline": 1.0, "cubic_spline": 1.3}
-# Options relative to the shipped cases (shifting on, no background pressure).
+# Options relative to the shipped cases (shifting on, mirrored adiabatic walls, no background
+# pressure).
 OPTIONS = {
     "baseline": [],
     "no_shifting": ["flow.shifting=0"],
     "background_pressure": ["flow.background_pressure=0.02"],
-    "mirror_adiabatic": ["thermal.adiabatic_walls=\"mirror\""],
+    "average_adiabatic": ["thermal.adiabatic_walls=\"average\""],
 }
 
 FULL = {  # Ra -> resolutions; kernels and options as below
@@ -44,7 +45,7 @@ QUICK = {1e3: [12, 16, 24]}
 
 
 def plan(quick, only):
-    """(Ra, nx, kernel, option) of every run: both kernels and the mirrored adiabatic walls at
+    """(Ra, nx, kernel, option) of every run: both kernels and the averaged adiabatic walls at
     every size, and the other options at the second size with the first kernel."""
     sizes = QUICK if quick else FULL
     kernels = ["wendland_c2", "quintic_spline"]
@@ -54,8 +55,8 @@ def plan(quick, only):
             continue
         for k in kernels:
             runs += [(ra, nx, k, "baseline") for nx in nxs]
-        runs += [(ra, nx, kernels[0], "mirror_adiabatic") for nx in nxs]
-        runs += [(ra, nxs[1], kernels[0], o) for o in OPTIONS if o not in ("baseline", "mirror_adiabatic")]
+        runs += [(ra, nx, kernels[0], "average_adiabatic") for nx in nxs]
+        runs += [(ra, nxs[1], kernels[0], o) for o in OPTIONS if o not in ("baseline", "average_adiabatic")]
     return runs
 
 
