@@ -16,10 +16,12 @@ pub struct Neighbours {
     list: Vec<u32>,
     w: Vec<f64>,
     f: Vec<f64>,
-    /// Scratch: cell of each particle, linear cell index, cell starts, particles by cell.
+    /// Scratch: cell of each particle, linear cell index, cell starts, fill cursors,
+    /// particles by cell.
     cells: Vec<[i64; DIM]>,
     linear: Vec<usize>,
     cell_start: Vec<usize>,
+    fill: Vec<usize>,
     sorted: Vec<u32>,
 }
 
@@ -93,12 +95,11 @@ impl Neighbours {
         }
         self.sorted.clear();
         self.sorted.resize(pos.len(), 0);
-        {
-            let mut fill = self.cell_start.clone();
-            for (i, &l) in self.linear.iter().enumerate() {
-                self.sorted[fill[l]] = i as u32;
-                fill[l] += 1;
-            }
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.cell_start);
+        for (i, &l) in self.linear.iter().enumerate() {
+            self.sorted[self.fill[l]] = i as u32;
+            self.fill[l] += 1;
         }
         for k in 0..ncells {
             self.sorted[self.cell_start[k]..self.cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
