@@ -6,11 +6,13 @@ thermal-expansion equation of state (bottom row), with their Nu and velocity max
     python3 scripts/figure1.py [--ranks 2] [--out docs/figure1] [--runs out/figure1]
                                [--modified-end-time 133] [--force] [--existing]
 
-Runs the three shipped Ra = 1e5 cases (reused where their summary.json exists). The modified
-EOS does not settle to the solver's steady test, so its run ends at --modified-end-time
-(default 0.5 L^2/a). Writes OUT/figure1.png and OUT/models.md, OUT/models.csv.
+Runs the three shipped Ra = 1e5 cases into --runs. The modified EOS does not settle to the
+solver's steady test, so its run ends at --modified-end-time (default 0.5 L^2/a). What the
+figure needs of a run (summary.json and the fluid's final positions, velocities and
+temperatures) is kept as OUT/runs/CASE.h5, and a model with a record is not run again unless
+--force. Writes OUT/figure1.png and OUT/models.md, OUT/models.csv.
 """
-import argparse, csv, pathlib
+import argparse, csv, json, pathlib
 
 from runs import BIN, ROOT, final_snapshot, run_case
 
@@ -33,20 +35,23 @@ def main():
     a = ap.parse_args()
     rows, fields = [], []
     for name, case in MODELS:
-        out = pathlib.Path(a.runs) / pathlib.Path(case).stem
-        sets = [f"run.end_time={a.modified_end_time}"] if "modified" in case else []
-        if a.existing and not (out / "summary.json").exists():
-            print(f"{name}: no finished run in {out}, left out")
-            continue
-        s = run_case(ROOT / "cases" / case, out, sets, a.ranks, a.bin, a.force)
-        if s is None:
-            raise SystemExit(f"{case}: {(out / 'failed.txt').read_text()}")
+        record = pathlib.Path(a.out) / "runs" / (pathlib.Path(case).stem + ".h5")
+        if not record.exists() or a.force:
+            if a.existing:
+                print(f"{name}: no record {record}, left out")
+                continue
+            out = pathlib.Path(a.runs) / pathlib.Path(case).stem
+            sets = [f"run.end_time={a.modified_end_time}"] if "modified" in case else []
+            s = run_case(ROOT / "cases" / case, out, sets, a.ranks, a.bin, a.force)
+            if s is None:
+                raise SystemExit(f"{case}: {(out / 'failed.txt').read_text()}")
+            write_record(record, s, final_snapshot(out))
+        s, snap = read_record(record)
         ref = s["reference"]
         rows.append({"model": name, "steady": s["steady"], "time_L2/a": round(s["time"] * s["velocity_unit"], 3),
                      "steps": s["steps"], "Nu_hot": round(s["nu_hot"], 3), "Nu_cold": round(s["nu_cold"], 3),
                      "u_max": round(s["u_max"], 2), "y_u_max": round(s["y_u_max"], 3),
                      "v_max": round(s["v_max"], 2), "x_v_max": round(s["x_v_max"], 4)})
-        snap = final_snapshot(out)
         snap["velocity"] = snap["velocity"] / s["velocity_unit"]
         fields.append((name, snap))
     rows.append({"model": "de Vahl Davis 1983", "steady": "", "time_L2/a": "", "steps": "", "Nu_hot": ref["nu"], "Nu_cold": ref["nu"],
@@ -62,6 +67,21 @@ def main():
     (outdir / "models.md").write_text(md)
     print(md)
     plot(fields, outdir / "figure1.png")
+
+
+def write_record(path, summary, snap):
+    import h5py
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as f:
+        f.attrs["summary"] = json.dumps(summary)
+        for k, v in snap.items():
+            f.create_dataset(k, data=v, compression="gzip")
+
+
+def read_record(path):
+    import h5py
+    with h5py.File(path, "r") as f:
+        return json.loads(f.attrs["summary"]), {k: f[k][:] for k in f}
 
 
 def plot(fields, path):

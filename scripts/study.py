@@ -5,9 +5,11 @@ kernels and options, each run to steady state, with errors against de Vahl Davis
     python3 scripts/study.py [--quick] [--ranks 2] [--out docs/study] [--runs out/study]
                              [--only RA ...] [--force] [--existing] [--bin PATH]
 
-Every run is `thermosph run cases/cavity_raRA_boussinesq.toml --set ...` under mpirun; a run
-whose summary.json exists is reused (so a long study can be continued), unless --force.
-Writes into --out, from the runs' summary.json files and final snapshots (nothing typed in):
+Every run is `thermosph run cases/cavity_raRA_boussinesq.toml --set ...` under mpirun into
+--runs. What the study needs of a run (its summary.json and centre-line profiles from its final
+snapshot, or its failure) is kept as OUT/runs/TAG.json; a run with a record is not repeated, so
+a long study continues across sessions from the records in the repository, unless --force.
+Writes into --out, from the records (nothing typed in):
   study.csv, study.md          every run: errors in Nu, u_max, v_max, positions, wall time, ...
   error_vs_time.png            |error| against wall time, log-log, one line per kernel/option
   error_vs_resolution.png      |error| against particle spacing with the observed order
@@ -16,6 +18,8 @@ Writes into --out, from the runs' summary.json files and final snapshots (nothin
 --quick runs the smallest sizes (Ra = 1e3, a few minutes on 2 cores) so the study is tested.
 """
 import argparse, csv, json, math, pathlib
+
+import numpy as np
 
 from runs import BIN, ROOT, final_snapshot, run_case
 
@@ -65,12 +69,25 @@ def tag(ra, nx, kernel, option):
 
 
 def run(ra, nx, kernel, option, a):
-    out = pathlib.Path(a.runs) / tag(ra, nx, kernel, option)
-    if a.existing and not (out / "summary.json").exists() and not (out / "failed.txt").exists():
-        return "missing", out
+    """The record of one run: {"summary": ..., "profiles": ...} or {"failed": message}; None
+    when there is none yet and --existing asks not to run."""
+    name = tag(ra, nx, kernel, option)
+    record = pathlib.Path(a.out) / "runs" / f"{name}.json"
+    if record.exists() and not a.force:
+        return json.loads(record.read_text())
+    if a.existing:
+        return None
+    out = pathlib.Path(a.runs) / name
     case = ROOT / "cases" / f"cavity_ra{ra:.0e}_boussinesq.toml".replace("+0", "")
     sets = [f"resolution.nx={nx}", f"resolution.kernel=\"{kernel}\"", f"resolution.h_factor={KERNELS[kernel]}"] + OPTIONS[option]
-    return run_case(case, out, sets, a.ranks, a.bin, a.force), out
+    s = run_case(case, out, sets, a.ranks, a.bin, a.force)
+    if s is None:
+        rec = {"failed": (out / "failed.txt").read_text().strip()}
+    else:
+        rec = {"summary": s, "profiles": {k: v.tolist() for k, v in profiles(out, s).items()}}
+    record.parent.mkdir(parents=True, exist_ok=True)
+    record.write_text(json.dumps(rec))
+    return rec
 
 
 def errors(s):
@@ -88,18 +105,15 @@ def errors(s):
 def wendland_c2(r, h):
     q = r / h
     t = 1.0 - 0.5 * q
-    import numpy as np
     return np.where(q < 2.0, 7.0 / (4.0 * np.pi * h * h) * t**4 * (2.0 * q + 1.0), 0.0)
 
 
-def profiles(out):
+def profiles(out, s):
     """Centre-line u(y) on x = 1/2, v(x) and T(x) on y = 1/2, by Shepard interpolation with
     Wendland C2 at h = 1.3 dx, and the hot-wall local Nu from a quadratic fit of T against x in
     each row of fluid next to the wall; all in de Vahl Davis's units."""
-    import numpy as np
     snap = final_snapshot(out)
     pos, vel, temp = snap["position"], snap["velocity"], snap["temperature"]
-    s = json.loads((out / "summary.json").read_text())
     n = int(round(math.sqrt(len(pos))))
     dx, h = 1.0 / n, 1.3 / n
     ys = np.linspace(0.5 * dx, 1.0 - 0.5 * dx, 200)  # between the outermost particle rows
@@ -129,22 +143,23 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--ranks", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "docs" / "study"))
-    ap.add_argument("--runs", default=str(ROOT / "out" / "study"))
+    ap.add_argument("--runs", default=str(ROOT / "out" / "study"), help="run folders (scratch)")
     ap.add_argument("--only", type=float, nargs="*", help="Rayleigh numbers to run")
     ap.add_argument("--force", action="store_true", help="rerun even where a summary exists")
     ap.add_argument("--bin", default=BIN, help="the thermosph binary")
     ap.add_argument("--existing", action="store_true", help="tabulate the runs already done, start none")
     a = ap.parse_args()
-    rows, dirs = [], {}
+    rows, profs = [], {}
     for ra, nx, kernel, option in plan(a.quick, a.only):
-        s, out = run(ra, nx, kernel, option, a)
-        if s == "missing":
+        rec = run(ra, nx, kernel, option, a)
+        if rec is None:
             continue
         row = {"Ra": f"{ra:.0e}", "nx": nx, "kernel": kernel, "option": option}
-        if s is None:
-            row["status"] = "failed: " + (out / "failed.txt").read_text().strip().replace(",", ";")
+        if "failed" in rec:
+            row["status"] = "failed: " + rec["failed"].replace(",", ";")
             rows.append(row)
             continue
+        s = rec["summary"]
         e = errors(s)
         row.update({"status": "steady" if s["steady"] else "end time", "ranks": s["ranks"],
                     "particles": s["particles"], "steps": s["steps"],
@@ -153,7 +168,7 @@ def main():
                     "v_max": round(s["v_max"], 3), "v_err_%": round(e["v_err_%"], 3),
                     "y_u_err_dx": round(e["y_u_err"] * nx, 2), "x_v_err_dx": round(e["x_v_err"] * nx, 2)})
         rows.append(row)
-        dirs[(ra, nx, kernel, option)] = out
+        profs[(ra, nx, kernel, option)] = {k: np.array(v) for k, v in rec["profiles"].items()}
     if not rows:
         raise SystemExit("no runs to tabulate yet")
     fields = max((list(r) for r in rows), key=len)
@@ -167,14 +182,13 @@ def main():
     md += "".join("| " + " | ".join(str(r.get(k, "")) for k in fields) + " |\n" for r in rows)
     (outdir / "study.md").write_text(md)
     print(md)
-    plots([r for r in rows if "Nu" in r], dirs, outdir)
+    plots([r for r in rows if "Nu" in r], profs, outdir)
 
 
-def plots(rows, dirs, outdir):
+def plots(rows, profs, outdir):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
     ras = sorted({float(r["Ra"]) for r in rows})
     metrics = [("Nu_err_%", "Nu"), ("u_err_%", "u_max"), ("v_err_%", "v_max")]
     lines = sorted({(r["kernel"], r["option"]) for r in rows})
@@ -203,11 +217,11 @@ def plots(rows, dirs, outdir):
         fig.savefig(outdir / f"{name}.png", dpi=110)
         plt.close(fig)
     for ra in ras:
-        done = [k for k in dirs if k[0] == ra and k[3] == "baseline" and k[2] == "wendland_c2"]
+        done = [k for k in profs if k[0] == ra and k[3] == "baseline" and k[2] == "wendland_c2"]
         if not done:
             continue
         finest = max(done, key=lambda k: k[1])
-        pr = profiles(dirs[finest])
+        pr = profs[finest]
         b = BENCH[ra]
         fig, ax = plt.subplots(1, 4, figsize=(16, 3.6))
         ax[0].plot(pr["u"], pr["y"]); ax[0].plot([b["u_max_midx"]], [b["y_u_max"]], "k*", ms=12, label="de Vahl Davis max")

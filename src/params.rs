@@ -4,7 +4,7 @@
 use crate::case::{Buoyancy, Case, CaseError, WallThermal};
 use crate::kernel::{Kernel, KernelKind};
 use crate::math::Vector;
-use crate::physics::{BodyForce, EquationOfState};
+use crate::physics::{BodyForce, EquationOfState, Hydrostatic};
 use serde::Serialize;
 
 /// The four sides a wall group can stand on.
@@ -121,6 +121,10 @@ pub struct Params {
     pub eos: Option<EquationOfState>,
     /// Body force, with flow.
     pub body: BodyForce,
+    /// The fluid at rest at T0 where gravity acts on the equation of state (box not periodic).
+    pub rest: Option<Hydrostatic>,
+    /// Split the hydrostatic pressure of `rest` off the pressure (flow.subtract_hydrostatic).
+    pub subtract_hydrostatic: bool,
     /// Particle shifting coefficient A (0: off).
     pub shifting: f64,
     /// Heat transport on.
@@ -164,6 +168,22 @@ impl Params {
         Vector::new(self.width + t, self.height + t)
     }
 
+    /// The hydrostatic state the pressure force and gravity split off, if the case asks for it.
+    pub fn hydrostatic_split(&self) -> Option<Hydrostatic> {
+        self.rest.filter(|_| self.subtract_hydrostatic)
+    }
+
+    /// Density (kg/m^3) of the fluid at rest at height `y` and temperature `t`: the hydrostatic
+    /// state at T0 (rho0 without one), less rho0_eos beta (t - T0) for the thermal-expansion
+    /// equation of state.
+    pub fn rest_density(&self, y: f64, t: f64) -> f64 {
+        let at_t0 = self.rest.map_or(self.rho0, |s| s.density(y));
+        match self.eos {
+            Some(EquationOfState::ThermalExpansion { rho0, beta, t0, .. }) => at_t0 - rho0 * beta * (t - t0),
+            _ => at_t0,
+        }
+    }
+
     /// Names of the active physical effects, in pipeline order.
     pub fn effects(&self) -> Vec<String> {
         let mut e = Vec::new();
@@ -179,6 +199,7 @@ impl Params {
             e.push("pressure force".into());
             e.push("viscous force".into());
             match self.body {
+                BodyForce::Gravity { .. } if self.subtract_hydrostatic => e.push("gravity with the hydrostatic pressure split off".into()),
                 BodyForce::Gravity { .. } => e.push("gravity".into()),
                 BodyForce::Boussinesq { .. } => e.push("Boussinesq buoyancy".into()),
                 BodyForce::None => {}
@@ -437,7 +458,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     };
 
     // Flow: sound speed, equation of state, body force.
-    let (mut c0, mut eos, mut body, mut shifting) = (0.0, None, BodyForce::None, 0.0);
+    let (mut c0, mut eos, mut body, mut shifting, mut rest) = (0.0, None, BodyForce::None, 0.0, None);
     if let Some(fl) = &case.flow {
         let g = Vector::new(0.0, -gravity);
         let gravity_applied = fl.buoyancy != Buoyancy::Boussinesq && gravity > 0.0;
@@ -524,6 +545,16 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                 body = if gravity > 0.0 { BodyForce::Gravity { g } } else { BodyForce::None };
             }
         }
+        if matches!(body, BodyForce::Gravity { .. }) && !periodic_y {
+            rest = Some(Hydrostatic::new(gravity, c0, rho0, rho_eos, height));
+        }
+        if fl.subtract_hydrostatic && rest.is_none() {
+            return Err(err(
+                "flow.subtract_hydrostatic",
+                "true".into(),
+                "needs gravity on the equation of state (flow.gravity > 0, buoyancy not \"boussinesq\") in a box with a bottom and a top".into(),
+            ));
+        }
     }
 
     let run = &case.run;
@@ -582,6 +613,8 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         t_ref,
         eos,
         body,
+        rest,
+        subtract_hydrostatic: case.flow.as_ref().is_some_and(|f| f.subtract_hydrostatic),
         shifting,
         thermal,
         mirror_adiabatic: case.thermal.as_ref().is_some_and(|t| t.adiabatic_walls == crate::case::AdiabaticWalls::Mirror),

@@ -7,7 +7,7 @@ use crate::exact_sum::ExactSum;
 use crate::neighbours::Neighbours;
 use crate::params::Params;
 use crate::particles::{Field, Particles, FLUID};
-use crate::physics::{self, BodyForce, EquationOfState};
+use crate::physics::{self, BodyForce, EquationOfState, Hydrostatic};
 use crate::domain::Domain;
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -31,19 +31,22 @@ pub trait Stage {
     fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport);
 }
 
-struct Density;
+struct Density {
+    prm: Params,
+}
 impl Stage for Density {
     fn name(&self) -> &'static str {
         "number_density"
     }
+    /// The temperature of adiabatic walls, from the previous evaluation.
     fn reads(&self) -> &'static [Field] {
-        &[]
+        &[Field::Temperature]
     }
     fn writes(&self) -> &'static [Field] {
         &[Field::NumberDensity]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::density::summation_number_density(p, nb);
+        physics::density::summation_number_density(p, nb, &self.prm);
     }
 }
 
@@ -112,6 +115,7 @@ impl Stage for Walls {
 
 struct Pressure {
     mass: f64,
+    split: Option<Hydrostatic>,
 }
 impl Stage for Pressure {
     fn name(&self) -> &'static str {
@@ -124,7 +128,7 @@ impl Stage for Pressure {
         &[Field::Acceleration]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::momentum::pressure_force(p, nb, self.mass);
+        physics::momentum::pressure_force(p, nb, self.mass, self.split.as_ref());
     }
 }
 
@@ -148,10 +152,14 @@ impl Stage for Viscous {
     }
 }
 
-struct Body(BodyForce);
+struct Body {
+    force: BodyForce,
+    mass: f64,
+    split: Option<Hydrostatic>,
+}
 impl Stage for Body {
     fn name(&self) -> &'static str {
-        match self.0 {
+        match self.force {
             BodyForce::Boussinesq { .. } => "boussinesq_buoyancy",
             _ => "gravity",
         }
@@ -163,7 +171,7 @@ impl Stage for Body {
         &[Field::Acceleration]
     }
     fn run(&self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
-        physics::momentum::body_force(p, &self.0);
+        physics::momentum::body_force(p, &self.force, self.mass, self.split.as_ref());
     }
 }
 
@@ -232,7 +240,7 @@ impl Pipeline {
 }
 
 fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
-    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density)];
+    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density { prm: prm.clone() })];
     if let Some(eos) = prm.eos {
         s.push(Box::new(Eos { eos, mass: prm.mass }));
     }
@@ -244,12 +252,12 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
         s.push(Box::new(Shifting { a: prm.shifting, h: prm.h, w_dx }));
     }
     if prm.flow {
-        s.push(Box::new(Pressure { mass: prm.mass }));
+        s.push(Box::new(Pressure { mass: prm.mass, split: prm.hydrostatic_split() }));
         if prm.mu > 0.0 {
             s.push(Box::new(Viscous { mass: prm.mass, mu: prm.mu * prm.laplacian_scale, h: prm.h }));
         }
         if prm.body != BodyForce::None {
-            s.push(Box::new(Body(prm.body)));
+            s.push(Box::new(Body { force: prm.body, mass: prm.mass, split: prm.hydrostatic_split() }));
         }
     }
     if prm.thermal {

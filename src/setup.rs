@@ -4,31 +4,17 @@
 
 use crate::math::Vector;
 use crate::params::Params;
-use crate::physics::BodyForce;
 use crate::particles::{Kind, Particles, FLUID};
 
 /// Heights of the fluid rows: uniform, or, where gravity acts on the equation of state, spaced
-/// for hydrostatic balance so the run does not start with a collapse. With p = c0^2 (rho - rho0)
-/// at T0, dp/dy = -rho g gives rho = rho_b exp(-k y), k = g/c0^2, with rho_b set so the mean
-/// density is rho0; rows sit where the cumulative mass per column reaches (j + 1/2) rho0 dx.
-/// A box periodic in y has no hydrostatic state: its rows are uniform.
+/// for hydrostatic balance (Params::rest, physics::Hydrostatic) so the run does not start with
+/// a collapse: rows sit where the cumulative mass per column reaches (j + 1/2) rho0 dx.
 pub fn row_heights(prm: &Params) -> Vec<f64> {
-    let g = match prm.body {
-        BodyForce::Gravity { g } => -g.y,
-        _ => 0.0,
-    };
     let uniform = |j: usize| (j as f64 + 0.5) * prm.dx;
-    if g <= 0.0 || prm.c0 <= 0.0 || prm.periodic_y {
-        return (0..prm.ny).map(uniform).collect();
+    match &prm.rest {
+        Some(state) => (0..prm.ny).map(|j| state.height_of_mass(uniform(j) * prm.rho0)).collect(),
+        None => (0..prm.ny).map(uniform).collect(),
     }
-    let k = g / (prm.c0 * prm.c0);
-    let rho_b = prm.rho0 * prm.height * k / (1.0 - (-k * prm.height).exp());
-    (0..prm.ny)
-        .map(|j| {
-            let m = uniform(j) * prm.rho0;
-            -(1.0 - k * m / rho_b).ln() / k
-        })
-        .collect()
 }
 
 /// Every particle of the case (each rank makes them all and keeps its strip).

@@ -101,6 +101,13 @@ fn check_rejects_an_unknown_key_and_a_wrong_type() {
 }
 
 #[test]
+fn check_rejects_the_hydrostatic_split_without_gravity_on_the_equation_of_state() {
+    let text = seed_text().replace("shifting = 1.0 ", "subtract_hydrostatic = true\nshifting = 1.0 ");
+    let err = check_error(&text);
+    assert!(err.contains("flow.subtract_hydrostatic") && err.contains("gravity"), "{err}");
+}
+
+#[test]
 fn check_rejects_a_missing_modified_eos_parameter() {
     let text = seed_text().replace("buoyancy = \"boussinesq\"", "buoyancy = \"modified_eos\"");
     let err = check_error(&text);

@@ -293,3 +293,48 @@ fn viscous_force_of_a_parabolic_profile_is_exact_on_the_lattice() {
     }
     assert!(checked > 500);
 }
+
+/// A closed tank of fluid at rest in gravity (g H/c0^2 = 0.01), held for 50 sound crossings.
+/// With the hydrostatic load split off the pressure (flow.subtract_hydrostatic) only the
+/// start-up transient of the lattice moves (measured: largest speed 4.2e-3 sqrt(g H)); without
+/// it the discretisation error of the full hydrostatic gradient drives 0.11 sqrt(g H).
+fn hydrostatic_tank_speed(split: bool) -> f64 {
+    let prm = params(&format!(
+        r#"
+        [geometry]
+        width = 1.0
+        height = 1.0
+        [resolution]
+        nx = 20
+        [fluid]
+        density = 1.0
+        viscosity = 0.01
+        [walls.left]
+        [walls.right]
+        [walls.bottom]
+        [walls.top]
+        [flow]
+        gravity = 1.0
+        buoyancy = "none"
+        sound_speed = 10.0
+        subtract_hydrostatic = {split}
+        [run]
+        end_time = 5.0
+        "#
+    ));
+    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+    let mut worst = 0.0f64;
+    while s.time < prm.end_time {
+        s.advance().unwrap();
+        let speed = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).map(|i| s.p.vel[i].norm()).fold(0.0, f64::max);
+        worst = worst.max(speed);
+    }
+    worst
+}
+
+#[test]
+fn hydrostatic_tank_stays_at_rest_with_the_split() {
+    let (with, without) = (hydrostatic_tank_speed(true), hydrostatic_tank_speed(false));
+    println!("largest speed over 5 s / sqrt(g H): {with:.3e} with the split, {without:.3e} without");
+    assert!(with < 1e-2 && with < 0.1 * without, "spurious speed {with} with the hydrostatic split, {without} without");
+}

@@ -1,13 +1,26 @@
 //! Summation number density n_i = sum_j W_ij, self term included (Hu & Adams 2006; eq. 7).
+//! A wall particle sits on the lattice of volume 1/n0 and stands for fluid at rest at its place
+//! and temperature, of density rho_rest (Params::rest_density): it counts as rho_rest/rho0
+//! particles. Without gravity on the equation of state and without thermal expansion that is
+//! exactly one; otherwise fluid next to a wall sees the wall hydrostatically compressed near the
+//! bottom and thermally expanded at a hot wall, as the fluid itself is, instead of at the
+//! lattice density.
 
 use crate::neighbours::Neighbours;
+use crate::params::Params;
 use crate::particles::{Particles, FLUID};
 
 /// Number density of every owned fluid particle from all its neighbours (fluid and wall).
-pub fn summation_number_density(p: &mut Particles, nb: &Neighbours) {
+pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params) {
+    let wall_weight = |j: usize| {
+        let group = &prm.walls[(p.kind[j] - 1) as usize];
+        let t = group.temperature.or(p.temp.as_ref().map(|t| t[j])).unwrap_or(prm.t_ref);
+        prm.rest_density(p.pos[j].y, t) / prm.rho0
+    };
     for i in 0..p.n_owned {
         if p.kind[i] == FLUID {
-            p.n[i] = nb.pairs_of(i).map(|(_, w, _)| w).sum();
+            let ni = nb.pairs_of(i).map(|(j, w, _)| if p.kind[j] == FLUID { w } else { w * wall_weight(j) }).sum();
+            p.n[i] = ni;
         }
     }
 }

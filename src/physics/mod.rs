@@ -81,6 +81,51 @@ impl EquationOfState {
     }
 }
 
+/// The fluid at rest at the reference temperature in gravity g along -y, in a box from y = 0 to
+/// `height`: with p = c0^2 (rho - rho_eos) + p_b, dp/dy = -rho g gives rho_h = rho_b exp(-k y)
+/// with k = g/c0^2, and rho_b makes the mean density over the height rho0.
+/// Splitting p = p_h + p' with p_h = c0^2 (rho_h - rho_eos) turns the momentum equation
+/// -grad p/rho + g exactly into -grad p'/rho + g (1 - rho_h/rho): the SPH sums then carry only
+/// the pressure that drives the flow, not the hydrostatic load, whose discretisation error and
+/// lattice stiffness would otherwise swamp a buoyancy of beta dT times gravity.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Hydrostatic {
+    /// Gravity magnitude (m/s^2).
+    pub g: f64,
+    /// Inverse scale height g/c0^2 (1/m).
+    pub k: f64,
+    /// Density at y = 0 (kg/m^3).
+    pub rho_b: f64,
+    /// Reference density of the equation of state (kg/m^3).
+    pub rho_eos: f64,
+    /// Sound speed (m/s).
+    pub c0: f64,
+}
+
+impl Hydrostatic {
+    /// The state of mean density `rho0` over `height` (m).
+    pub fn new(g: f64, c0: f64, rho0: f64, rho_eos: f64, height: f64) -> Self {
+        let k = g / (c0 * c0);
+        Self { g, k, rho_b: rho0 * height * k / (1.0 - (-k * height).exp()), rho_eos, c0 }
+    }
+
+    /// rho_h(y) (kg/m^3).
+    pub fn density(&self, y: f64) -> f64 {
+        self.rho_b * (-self.k * y).exp()
+    }
+
+    /// p_h(y) = c0^2 (rho_h - rho_eos) (Pa).
+    pub fn pressure(&self, y: f64) -> f64 {
+        self.c0 * self.c0 * (self.density(y) - self.rho_eos)
+    }
+
+    /// Height below which the column holds mass `m` per unit width (the inverse of the
+    /// integral of rho_h from 0 to y).
+    pub fn height_of_mass(&self, m: f64) -> f64 {
+        -(1.0 - self.k * m / self.rho_b).ln() / self.k
+    }
+}
+
 /// Body forces per unit mass.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub enum BodyForce {
@@ -118,4 +163,25 @@ impl BodyForce {
 #[inline]
 pub fn eta2(h: f64) -> f64 {
     0.01 * h * h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Hydrostatic;
+
+    #[test]
+    fn hydrostatic_state_balances_gravity_and_holds_the_mean_density() {
+        let s = Hydrostatic::new(9.81, 3.0, 998.0, 990.0, 1.0);
+        for y in [0.0, 0.3, 0.9] {
+            let e = 1e-5;
+            let dpdy = (s.pressure(y + e) - s.pressure(y - e)) / (2.0 * e);
+            assert!((dpdy + s.density(y) * s.g).abs() < 1e-6 * s.density(y) * s.g, "dp/dy {dpdy} at y = {y}");
+        }
+        // The column's mass is rho0 H, and height_of_mass inverts the cumulative mass.
+        let n = 20000;
+        let mass: f64 = (0..n).map(|j| s.density((j as f64 + 0.5) / n as f64) / n as f64).sum();
+        assert!((mass - 998.0).abs() < 1e-6, "mass {mass}");
+        let half: f64 = (0..n).map(|j| s.density(0.5 * (j as f64 + 0.5) / n as f64) * 0.5 / n as f64).sum();
+        assert!((s.height_of_mass(half) - 0.5).abs() < 1e-9, "{}", s.height_of_mass(half));
+    }
 }

@@ -3,21 +3,24 @@
 
 use crate::neighbours::Neighbours;
 use crate::particles::{Particles, FLUID};
-use crate::physics::{eta2, BodyForce};
+use crate::physics::{eta2, BodyForce, Hydrostatic};
 
-/// Pressure force a_i = -(1/m) sum_j (p_i/n_i^2 + p_j/n_j^2) grad_i W_ij (eq. 11).
-pub fn pressure_force(p: &mut Particles, nb: &Neighbours, mass: f64) {
+/// Pressure force a_i = -(1/m) sum_j (p_i/n_i^2 + p_j/n_j^2) grad_i W_ij (eq. 11); with a
+/// hydrostatic split, of p' = p - p_h(y) instead of p.
+pub fn pressure_force(p: &mut Particles, nb: &Neighbours, mass: f64, split: Option<&Hydrostatic>) {
     let pr = p.p.as_ref().expect("pressure field");
     let acc = p.acc.as_mut().expect("acceleration field");
+    let (pos, n) = (&p.pos, &p.n);
+    let flow_pressure = |j: usize| split.map_or(pr[j], |s| pr[j] - s.pressure(pos[j].y)) / (n[j] * n[j]);
     for i in 0..p.n_owned {
         if p.kind[i] != FLUID {
             continue;
         }
-        let pi = pr[i] / (p.n[i] * p.n[i]);
+        let pi = flow_pressure(i);
         let mut a = crate::math::Vector::zeros();
         for (j, _, f) in nb.pairs_of(i) {
-            let grad = (p.pos[i] - p.pos[j]) * f;
-            a -= grad * (pi + pr[j] / (p.n[j] * p.n[j]));
+            let grad = (pos[i] - pos[j]) * f;
+            a -= grad * (pi + flow_pressure(j));
         }
         acc[i] += a / mass;
     }
@@ -44,14 +47,16 @@ pub fn viscous_force(p: &mut Particles, nb: &Neighbours, mass: f64, mu: f64, h: 
     }
 }
 
-/// Body force: gravity, or Boussinesq buoyancy -beta (T - T0) g (eq. 16).
-pub fn body_force(p: &mut Particles, body: &BodyForce) {
+/// Body force: gravity, or Boussinesq buoyancy -beta (T - T0) g (eq. 16); with a hydrostatic
+/// split, gravity less the hydrostatic pressure gradient, g (1 - rho_h(y)/rho).
+pub fn body_force(p: &mut Particles, body: &BodyForce, mass: f64, split: Option<&Hydrostatic>) {
     let acc = p.acc.as_mut().expect("acceleration field");
     for i in 0..p.n_owned {
         if p.kind[i] != FLUID {
             continue;
         }
         let t = p.temp.as_ref().map_or(0.0, |t| t[i]);
-        acc[i] += body.at(t);
+        let carried = split.map_or(0.0, |s| s.density(p.pos[i].y) / (mass * p.n[i]));
+        acc[i] += body.at(t) * (1.0 - carried);
     }
 }
