@@ -145,8 +145,15 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     stage_seconds.insert("neighbour_search".into(), solver.t_neighbours.as_secs_f64());
     stage_seconds.insert("integration".into(), solver.t_integrate.as_secs_f64());
     let halo_words = solver.domain.sum_count(solver.halo_words);
-    // de Vahl Davis's unit a/L with heat; the velocity scale (e.g. the lid speed) without.
-    let unit_v = if prm.alpha > 0.0 { prm.length / prm.alpha } else { 1.0 / prm.velocity_scale.max(1e-300) };
+    // de Vahl Davis's unit a/L with heat; the velocity scale (e.g. the lid speed) without; m/s
+    // in a scene with neither (a fluid at rest).
+    let unit_v = if prm.alpha > 0.0 {
+        prm.length / prm.alpha
+    } else if prm.velocity_scale > 0.0 {
+        1.0 / prm.velocity_scale
+    } else {
+        1.0
+    };
     let summary = Summary {
         title: prm.title.clone(),
         steps: solver.step,
@@ -204,17 +211,27 @@ fn write_json(path: &Path, s: &Summary) -> Result<()> {
     Ok(())
 }
 
+/// The share of the step's wall time in each stage (rank 0), largest first.
+fn stage_shares(s: &Summary) -> String {
+    let total: f64 = s.stage_seconds.values().sum();
+    let mut v: Vec<(&String, &f64)> = s.stage_seconds.iter().collect();
+    v.sort_by(|a, b| b.1.total_cmp(a.1));
+    let parts: Vec<String> = v.iter().map(|(n, t)| format!("{n} {:.1}%", 100.0 * **t / total.max(1e-300))).collect();
+    format!("time by stage: {}\n", parts.join(", "))
+}
+
 /// The result next to the benchmark, for the terminal.
 pub fn report(s: &Summary) -> String {
     let mut out = format!(
         "steps {}  time {:.6e} s  wall {:.1} s  ranks {}  particles {}  steady {}\n",
         s.steps, s.time, s.wall_seconds, s.ranks, s.particles, s.steady
     );
+    out += &stage_shares(s);
     if let Some(l) = s.lid_driven {
         out += &format!("lid-driven cavity Re = {:.1}: RMS centre-line error against Ghia et al. 1982: u {:.4}, v {:.4} (lid speed units)\n", l.reynolds, l.l2_u, l.l2_v);
     }
     if s.rayleigh == 0.0 {
-        out += &format!("u_max {:.4} at y {:.4}, v_max {:.4} at x {:.4} (velocity-scale units)\n", s.u_max, s.y_u_max, s.v_max, s.x_v_max);
+        out += &format!("u_max {:.4} at y {:.4}, v_max {:.4} at x {:.4} (in units of {:.4e} m/s)\n", s.u_max, s.y_u_max, s.v_max, s.x_v_max, s.velocity_unit);
         out += &format!("particle updates per second: {:.3e}\n", s.particle_updates_per_second);
         return out;
     }

@@ -52,6 +52,11 @@ impl Neighbours {
         nb
     }
 
+    /// Whether the lists have been built.
+    pub fn is_built(&self) -> bool {
+        !self.start.is_empty()
+    }
+
     /// `build` into the existing buffers.
     pub fn rebuild<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
         let radius = kernel.support();

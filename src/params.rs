@@ -197,7 +197,9 @@ impl Params {
             };
             e.push(eos.into());
             e.push("pressure force".into());
-            e.push("viscous force".into());
+            if self.mu > 0.0 {
+                e.push("viscous force".into());
+            }
             match self.body {
                 BodyForce::Gravity { .. } if self.subtract_hydrostatic => e.push("gravity with the hydrostatic pressure split off".into()),
                 BodyForce::Gravity { .. } => e.push("gravity".into()),
@@ -408,7 +410,11 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
             k = rho0 * cp * nu / pr;
         }
         (None, None) => {
-            mu = if flow { required("fluid.viscosity", f.viscosity, "[flow] needs fluid.viscosity (or rayleigh and prandtl)")? } else { f.viscosity.unwrap_or(0.0) };
+            // Without fluid.viscosity the flow is inviscid: the scene has no viscous stage.
+            mu = match f.viscosity {
+                Some(m) => positive("fluid.viscosity", m)?,
+                None => 0.0,
+            };
             k = if thermal { required("fluid.conductivity", f.conductivity, "[thermal] needs fluid.conductivity (or rayleigh and prandtl)")? } else { 0.0 };
             beta = match f.expansion {
                 Some(b) => positive("fluid.expansion", b)?,

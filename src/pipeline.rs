@@ -29,6 +29,11 @@ pub trait Stage {
     fn writes(&self) -> &'static [Field];
     /// Run on the owned particles.
     fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport);
+    /// Whether the result depends on the particle positions alone (then it holds while the
+    /// particles stay where they are).
+    fn positional(&self) -> bool {
+        false
+    }
 }
 
 struct Density {
@@ -38,15 +43,21 @@ impl Stage for Density {
     fn name(&self) -> &'static str {
         "number_density"
     }
-    /// The temperature of adiabatic walls, from the previous evaluation.
+    /// With thermal expansion, the temperature of adiabatic walls from the previous evaluation.
     fn reads(&self) -> &'static [Field] {
-        &[Field::Temperature]
+        match self.prm.eos {
+            Some(EquationOfState::ThermalExpansion { .. }) => &[Field::Temperature],
+            _ => &[],
+        }
     }
     fn writes(&self) -> &'static [Field] {
         &[Field::NumberDensity]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
         physics::density::summation_number_density(p, nb, &self.prm);
+    }
+    fn positional(&self) -> bool {
+        self.reads().is_empty()
     }
 }
 
@@ -217,10 +228,18 @@ impl Pipeline {
     }
 
     /// Run every stage once, refreshing stale halo fields before the stage that reads them.
-    pub fn run(&mut self, p: &mut Particles, nb: &Neighbours, domain: &mut dyn Domain, report: &mut StepReport) -> Duration {
+    /// `fixed`: the particles have not moved and the halo was not rebuilt since the last run,
+    /// so positional stages keep their results and the halo's temperatures are out of date.
+    pub fn run(&mut self, p: &mut Particles, nb: &Neighbours, domain: &mut dyn Domain, report: &mut StepReport, fixed: bool) -> Duration {
         let mut stale: BTreeSet<Field> = BTreeSet::new();
+        if fixed {
+            stale.insert(Field::Temperature);
+        }
         let mut halo_time = Duration::ZERO;
         for (s, timer) in self.stages.iter().zip(self.timers.iter_mut()) {
+            if fixed && s.positional() {
+                continue;
+            }
             let need: Vec<Field> = s.reads().iter().copied().filter(|f| stale.contains(f)).collect();
             if !need.is_empty() {
                 let t = Instant::now();

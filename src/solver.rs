@@ -96,16 +96,21 @@ impl<D: Domain> Solver<D> {
     }
 
     /// Exchange, neighbour search and every stage: accelerations and heating at the current
-    /// positions.
+    /// positions. Without flow the particles never move: the first call builds the halo, the
+    /// neighbour lists and the number density for good, and later calls only refresh the halo's
+    /// temperatures.
     fn compute_rates(&mut self) -> anyhow::Result<()> {
-        let t = Instant::now();
-        self.domain.exchange(&mut self.p)?;
-        self.t_exchange += t.elapsed();
-        let t = Instant::now();
-        let (p, origin) = (&self.p, self.prm.origin());
-        let nb = &mut self.nb;
-        crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.rebuild(&k, &p.pos, &p.gid, p.n_owned, origin));
-        self.t_neighbours += t.elapsed();
+        let fixed = !self.prm.flow && self.nb.is_built();
+        if !fixed {
+            let t = Instant::now();
+            self.domain.exchange(&mut self.p)?;
+            self.t_exchange += t.elapsed();
+            let t = Instant::now();
+            let (p, origin) = (&self.p, self.prm.origin());
+            let nb = &mut self.nb;
+            crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.rebuild(&k, &p.pos, &p.gid, p.n_owned, origin));
+            self.t_neighbours += t.elapsed();
+        }
         let n = self.p.n_owned;
         if let Some(a) = &mut self.p.acc {
             a[..n].iter_mut().for_each(|a| *a = Vector::zeros());
@@ -114,7 +119,7 @@ impl<D: Domain> Solver<D> {
             r[..n].iter_mut().for_each(|r| *r = 0.0);
         }
         self.report.wall_heat.iter_mut().for_each(|s| s.clear());
-        self.t_exchange += self.pipeline.run(&mut self.p, &self.nb, &mut self.domain, &mut self.report);
+        self.t_exchange += self.pipeline.run(&mut self.p, &self.nb, &mut self.domain, &mut self.report, fixed);
         self.halo_words += self.domain.halo_words();
         Ok(())
     }
