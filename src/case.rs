@@ -235,7 +235,8 @@ pub struct Flow {
     /// Tuning parameter beta_eos of the modified EOS (1/K).
     pub eos_beta: Option<f64>,
     /// Artificial sound speed c0 (m/s); default 10 x the larger of 0.3 sqrt(g beta dT L) and
-    /// the fastest wall speed, and at least 10 sqrt(g H) when gravity is applied.
+    /// the fastest wall speed, and when gravity is applied at least 10 sqrt(g H) (hydrostatic
+    /// compression g H/c0^2 = 0.01), or sqrt(5 g H) (0.2) with `subtract_hydrostatic`.
     pub sound_speed: Option<f64>,
     /// Background pressure p_b as a fraction of rho0 c0^2 (default 0).
     #[serde(default)]

@@ -473,8 +473,13 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
             None => {
                 // Buoyant flow peaks near 0.3 sqrt(g beta dT L); a lid drives at its own speed.
                 let mut c = 10.0 * (0.3 * buoyancy_scale).max(wall_speed);
+                // Gravity on the equation of state compresses the fluid by g H/c0^2 over the
+                // height: at most 0.01 where the SPH sums carry the hydrostatic load, at most 0.2
+                // where it is split off (a larger c0 there only amplifies the density noise of
+                // the sums; see README, thermal-expansion EOS).
                 if gravity_applied {
-                    c = c.max(10.0 * (gravity * height).sqrt());
+                    let compression = if fl.subtract_hydrostatic { 0.2 } else { 0.01 };
+                    c = c.max((gravity * height / compression).sqrt());
                 }
                 if c <= 0.0 {
                     return Err(err("flow.sound_speed", String::new(), "no velocity scale to derive it from: give flow.sound_speed".into()));
