@@ -249,6 +249,10 @@ pub struct Flow {
     /// Sun et al. 2017): particles drift by an extra -A h |v|max dt grad C. 0 (default) is off.
     #[serde(default)]
     pub shifting: f64,
+    /// Monaghan (1992) artificial viscosity coefficient alpha, for inviscid scenes; 0 (default)
+    /// is off.
+    #[serde(default)]
+    pub artificial_viscosity: f64,
     /// Split the hydrostatic pressure of the fluid at rest off the pressure and apply it
     /// analytically (physics::Hydrostatic); needs gravity on the equation of state. Default false.
     #[serde(default)]

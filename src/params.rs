@@ -127,6 +127,8 @@ pub struct Params {
     pub subtract_hydrostatic: bool,
     /// Particle shifting coefficient A (0: off).
     pub shifting: f64,
+    /// Artificial viscosity coefficient alpha (0: off).
+    pub artificial_viscosity: f64,
     /// Heat transport on.
     pub thermal: bool,
     /// Adiabatic walls by mirror pairs in the conduction sum.
@@ -199,6 +201,9 @@ impl Params {
             e.push("pressure force".into());
             if self.mu > 0.0 {
                 e.push("viscous force".into());
+            }
+            if self.artificial_viscosity > 0.0 {
+                e.push("artificial viscosity".into());
             }
             match self.body {
                 BodyForce::Gravity { .. } if self.subtract_hydrostatic => e.push("gravity with the hydrostatic pressure split off".into()),
@@ -464,7 +469,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     };
 
     // Flow: sound speed, equation of state, body force.
-    let (mut c0, mut eos, mut body, mut shifting, mut rest) = (0.0, None, BodyForce::None, 0.0, None);
+    let (mut c0, mut eos, mut body, mut shifting, mut rest, mut artificial_viscosity) = (0.0, None, BodyForce::None, 0.0, None, 0.0);
     if let Some(fl) = &case.flow {
         let g = Vector::new(0.0, -gravity);
         let gravity_applied = fl.buoyancy != Buoyancy::Boussinesq && gravity > 0.0;
@@ -496,6 +501,10 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
             Some(r) => positive("flow.eos_density", r)?,
             None => rho0,
         };
+        artificial_viscosity = fl.artificial_viscosity;
+        if !(0.0..=1.0).contains(&artificial_viscosity) {
+            return Err(err("flow.artificial_viscosity", artificial_viscosity.to_string(), "must lie in [0, 1] (0 is off)".into()));
+        }
         shifting = fl.shifting;
         if !(0.0..=10.0).contains(&shifting) {
             return Err(err("flow.shifting", shifting.to_string(), "must lie in [0, 10] (0 is off)".into()));
@@ -625,6 +634,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         eos,
         body,
         rest,
+        artificial_viscosity,
         subtract_hydrostatic: case.flow.as_ref().is_some_and(|f| f.subtract_hydrostatic),
         shifting,
         thermal,

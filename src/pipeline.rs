@@ -143,6 +143,27 @@ impl Stage for Pressure {
     }
 }
 
+struct ArtificialViscosity {
+    mass: f64,
+    alpha: f64,
+    c0: f64,
+    h: f64,
+}
+impl Stage for ArtificialViscosity {
+    fn name(&self) -> &'static str {
+        "artificial_viscosity"
+    }
+    fn reads(&self) -> &'static [Field] {
+        &[Field::NumberDensity, Field::Velocity]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Acceleration]
+    }
+    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
+        physics::momentum::artificial_viscosity(p, nb, self.mass, self.alpha, self.c0, self.h);
+    }
+}
+
 struct Viscous {
     mass: f64,
     mu: f64,
@@ -274,6 +295,9 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
         s.push(Box::new(Pressure { mass: prm.mass, split: prm.hydrostatic_split() }));
         if prm.mu > 0.0 {
             s.push(Box::new(Viscous { mass: prm.mass, mu: prm.mu * prm.laplacian_scale, h: prm.h }));
+        }
+        if prm.artificial_viscosity > 0.0 {
+            s.push(Box::new(ArtificialViscosity { mass: prm.mass, alpha: prm.artificial_viscosity, c0: prm.c0, h: prm.h }));
         }
         if prm.body != BodyForce::None {
             s.push(Box::new(Body { force: prm.body, mass: prm.mass, split: prm.hydrostatic_split() }));

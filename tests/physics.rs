@@ -294,47 +294,31 @@ fn viscous_force_of_a_parabolic_profile_is_exact_on_the_lattice() {
     assert!(checked > 500);
 }
 
-/// A closed tank of fluid at rest in gravity (g H/c0^2 = 0.01), held for 50 sound crossings.
-/// With the hydrostatic load split off the pressure (flow.subtract_hydrostatic) only the
-/// start-up transient of the lattice moves (measured: largest speed 4.2e-3 sqrt(g H)); without
-/// it the discretisation error of the full hydrostatic gradient drives 0.11 sqrt(g H).
-fn hydrostatic_tank_speed(split: bool) -> f64 {
-    let prm = params(&format!(
-        r#"
-        [geometry]
-        width = 1.0
-        height = 1.0
-        [resolution]
-        nx = 20
-        [fluid]
-        density = 1.0
-        viscosity = 0.01
-        [walls.left]
-        [walls.right]
-        [walls.bottom]
-        [walls.top]
-        [flow]
-        gravity = 1.0
-        buoyancy = "none"
-        sound_speed = 10.0
-        subtract_hydrostatic = {split}
-        [run]
-        end_time = 5.0
-        "#
-    ));
-    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
-    let mut worst = 0.0f64;
+/// The shipped hydrostatic tank (inviscid, gravity and pressure only) at 20 x 20, held for
+/// 5 s (150 sound crossings): the largest fluid speed over all steps in units of sqrt(g H), and
+/// the largest displacement from the initial rows in particle spacings.
+fn hydrostatic_tank(split: bool) -> (f64, f64) {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hydrostatic_tank.toml")).unwrap();
+    let sets = ["resolution.nx=20".to_string(), "run.end_time=5.0".into(), format!("flow.subtract_hydrostatic={split}")];
+    let c = case::parse(&text, &sets).expect("case parses");
+    let prm = params::derive(&c, &text, &[]).expect("case is valid");
+    let start = initial_particles(&prm);
+    let mut s = Solver::new(prm.clone(), start.clone(), SerialDomain).unwrap();
+    let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
+    let mut speed = 0.0f64;
     while s.time < prm.end_time {
         s.advance().unwrap();
-        let speed = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).map(|i| s.p.vel[i].norm()).fold(0.0, f64::max);
-        worst = worst.max(speed);
+        speed = fluid.iter().map(|&i| s.p.vel[i].norm()).fold(speed, f64::max);
     }
-    worst
+    let by_gid = |p: &thermosph::particles::Particles, g: u64| p.pos[p.gid.iter().position(|&x| x == g).unwrap()];
+    let moved = fluid.iter().map(|&i| (s.p.pos[i] - by_gid(&start, s.p.gid[i])).norm()).fold(0.0, f64::max);
+    (speed / (prm.gravity * prm.height).sqrt(), moved / prm.dx)
 }
 
 #[test]
-fn hydrostatic_tank_stays_at_rest_with_the_split() {
-    let (with, without) = (hydrostatic_tank_speed(true), hydrostatic_tank_speed(false));
-    println!("largest speed over 5 s / sqrt(g H): {with:.3e} with the split, {without:.3e} without");
-    assert!(with < 1e-2 && with < 0.1 * without, "spurious speed {with} with the hydrostatic split, {without} without");
+fn hydrostatic_tank_stays_at_rest_and_layered() {
+    let ((speed, moved), (speed_plain, moved_plain)) = (hydrostatic_tank(true), hydrostatic_tank(false));
+    println!("hydrostatic tank over 5 s: largest speed {speed:.3e} sqrt(g H), displacement {moved:.3e} dx with the split; {speed_plain:.3e}, {moved_plain:.3e} without");
+    assert!(speed < 5e-3, "spurious speed {speed} sqrt(g H)");
+    assert!(moved < 0.05, "particles moved {moved} spacings from their rows");
 }

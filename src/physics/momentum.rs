@@ -60,3 +60,29 @@ pub fn body_force(p: &mut Particles, body: &BodyForce, mass: f64, split: Option<
         acc[i] += body.at(t) * (1.0 - carried);
     }
 }
+
+/// Artificial viscosity of Monaghan (1992): a_i = -sum_j m Pi_ij grad_i W_ij with
+/// Pi_ij = -alpha c0 h mu_ij / rho_ij, mu_ij = v_ij . r_ij/(|r_ij|^2 + eta^2), for approaching
+/// pairs only (v_ij . r_ij < 0), and rho_ij the mean of the pair's densities. It damps the
+/// sound waves and particle-scale noise an inviscid weakly compressible fluid otherwise keeps;
+/// pairwise antisymmetric, so momentum is conserved.
+pub fn artificial_viscosity(p: &mut Particles, nb: &Neighbours, mass: f64, alpha: f64, c0: f64, h: f64) {
+    let acc = p.acc.as_mut().expect("acceleration field");
+    let (e2, coef) = (eta2(h), alpha * c0 * h);
+    for i in 0..p.n_owned {
+        if p.kind[i] != FLUID {
+            continue;
+        }
+        let mut a = crate::math::Vector::zeros();
+        for (j, _, f) in nb.pairs_of(i) {
+            let r = p.pos[i] - p.pos[j];
+            let vr = (p.vel[i] - p.vel[j]).dot(&r);
+            if vr < 0.0 {
+                let rho_ij = 0.5 * mass * (p.n[i] + p.n[j]);
+                let mu = vr / (r.norm_squared() + e2);
+                a += r * (f * coef * mu / rho_ij);
+            }
+        }
+        acc[i] += a;
+    }
+}
