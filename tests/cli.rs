@@ -107,6 +107,20 @@ fn check_rejects_the_hydrostatic_split_without_gravity_on_the_equation_of_state(
     assert!(err.contains("flow.subtract_hydrostatic") && err.contains("gravity"), "{err}");
 }
 
+/// Effects that contradict the scene: a moving wall without flow, a wall temperature without
+/// heat, heat without a conductivity.
+#[test]
+fn check_rejects_effects_the_scene_does_not_have() {
+    let slab = std::fs::read_to_string(root().join("cases/slab_conduction_jump.toml")).unwrap();
+    let err = check_error(&slab.replace("[walls.left]\n", "[walls.left]\nvelocity = [0.0, 1.0]\n"));
+    assert!(err.contains("walls.left.velocity") && err.contains("[flow]"), "{err}");
+    let err = check_error(&slab.replace("conductivity = 1.0 ", "# no conductivity "));
+    assert!(err.contains("fluid.conductivity"), "{err}");
+    let lid = std::fs::read_to_string(root().join("cases/lid_driven_re100.toml")).unwrap();
+    let err = check_error(&lid.replace("[walls.left]\n", "[walls.left]\nthermal = \"isothermal\"\ntemperature = 1.0\n"));
+    assert!(err.contains("walls.left") && err.contains("[thermal]"), "{err}");
+}
+
 #[test]
 fn check_rejects_a_missing_modified_eos_parameter() {
     let text = seed_text().replace("buoyancy = \"boussinesq\"", "buoyancy = \"modified_eos\"");
@@ -198,6 +212,24 @@ fn snapshots_read_back_with_the_values_written() {
     assert!(text.as_str().contains("rayleigh = 1000.0"), "{}", text.as_str());
     let later = hdf5::File::open(dir.join("snap_000001.h5")).unwrap();
     assert_eq!(later.attr("step").unwrap().read_scalar::<u64>().unwrap(), 3);
+}
+
+/// An isothermal scene's snapshots hold no temperature or energy datasets, and a conduction
+/// scene's no pressure.
+#[test]
+fn snapshots_hold_only_the_fields_the_scene_has() {
+    for (case, absent, present) in [
+        ("lid_driven_re100.toml", ["temperature", "energy"], "pressure"),
+        ("slab_conduction_jump.toml", ["pressure", "acceleration"], "temperature"),
+    ] {
+        let dir = tmp("fields");
+        let out = mpirun(2, &["run", root().join("cases").join(case).to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "3"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let f = hdf5::File::open(dir.join("snap_000001.h5")).unwrap();
+        let names = f.member_names().unwrap();
+        assert!(names.iter().all(|n| !absent.contains(&n.as_str())), "{case}: {names:?}");
+        assert!(names.iter().any(|n| n == present), "{case}: {names:?}");
+    }
 }
 
 /// An error on the ranks ends the job with a non-zero exit and the cause, not a hang.

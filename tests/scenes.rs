@@ -1,0 +1,57 @@
+//! Scenes pay only for the effects they name: the pipeline holds exactly those stages, and the
+//! fields and halo traffic of the others do not exist.
+
+use thermosph::case;
+use thermosph::domain::SerialDomain;
+use thermosph::params::{self, Params};
+use thermosph::setup::initial_particles;
+use thermosph::solver::Solver;
+
+fn shipped(name: &str) -> Params {
+    let text = std::fs::read_to_string(format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let c = case::parse(&text, &[]).expect("case parses");
+    params::derive(&c, &text, &[]).expect("case is valid")
+}
+
+/// Pure conduction: no momentum stage, no pressure or acceleration field, and the particles stay
+/// exactly where they started, while the temperatures change.
+#[test]
+fn a_conduction_scene_runs_no_momentum_stage_and_never_moves() {
+    let prm = shipped("slab_conduction_jump.toml");
+    let start = initial_particles(&prm);
+    let mut s = Solver::new(prm.clone(), start.clone(), SerialDomain).unwrap();
+    let names = s.pipeline.names();
+    assert_eq!(names, ["number_density", "adami2012_walls", "heat_conduction"], "{names:?}");
+    assert!(s.p.p.is_none() && s.p.acc.is_none() && s.p.shift.is_none());
+    for _ in 0..300 {
+        s.advance().unwrap();
+    }
+    let n = s.p.n_owned;
+    assert_eq!(s.p.pos[..n], start.pos[..n], "a particle moved");
+    let (t0, t) = (start.temp.as_ref().unwrap(), s.p.temp.as_ref().unwrap());
+    assert!((0..n).any(|i| t[i] != t0[i]), "no heat flowed");
+}
+
+/// Isothermal flow: no energy stage and no temperature, energy or conductivity field.
+#[test]
+fn an_isothermal_scene_has_no_energy_stage_or_temperature() {
+    for case in ["lid_driven_re100.toml", "poiseuille.toml", "hydrostatic_tank.toml"] {
+        let prm = shipped(case);
+        let s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+        assert!(!s.pipeline.names().contains(&"heat_conduction"), "{case}");
+        assert!(s.p.temp.is_none() && s.p.energy.is_none() && s.p.energy_rate.is_none(), "{case}");
+    }
+}
+
+/// The hydrostatic tank has gravity and pressure only; the cavities have the full pipeline.
+#[test]
+fn the_tank_has_gravity_and_pressure_only_and_the_cavity_everything() {
+    let tank = Solver::new(shipped("hydrostatic_tank.toml"), initial_particles(&shipped("hydrostatic_tank.toml")), SerialDomain).unwrap();
+    assert_eq!(tank.pipeline.names(), ["number_density", "equation_of_state", "adami2012_walls", "pressure_force", "artificial_viscosity", "gravity"]);
+    let prm = shipped("cavity_ra1e5_boussinesq.toml");
+    let cavity = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+    let names = cavity.pipeline.names();
+    for stage in ["number_density", "equation_of_state", "adami2012_walls", "particle_shifting", "pressure_force", "viscous_force", "boussinesq_buoyancy", "heat_conduction"] {
+        assert!(names.contains(&stage), "{stage} missing from {names:?}");
+    }
+}
