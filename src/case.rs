@@ -281,6 +281,12 @@ pub struct Run {
     /// Largest relative difference of hot- and cold-wall Nu for steady state (default 0.01).
     #[serde(default = "default_balance_tolerance")]
     pub balance_tolerance: f64,
+    /// A fixed time step (s) instead of the adaptive one; rejected above the stability limits
+    /// at rest, and the run stops if the force limit falls below it.
+    pub time_step: Option<f64>,
+    /// Floor of the time step (s); default 1e-3 of the stability limit at rest. A run whose
+    /// step falls below it stops.
+    pub min_time_step: Option<f64>,
 }
 
 fn yes() -> bool {
@@ -303,6 +309,8 @@ impl Default for Run {
             steady_window: None,
             steady_tolerance: default_steady_tolerance(),
             balance_tolerance: default_balance_tolerance(),
+            time_step: None,
+            min_time_step: None,
         }
     }
 }

@@ -3,6 +3,7 @@
 
 use crate::benchmark::{centre_line_maxima, lid_driven_errors, reference_for, CentreLineMaxima, LidDrivenErrors, Reference};
 use crate::domain::{Domain, MpiDomain};
+use crate::guards::GuardStop;
 use crate::math::{Vector, DIM};
 use crate::output::SnapshotWriter;
 use crate::params::Params;
@@ -106,7 +107,14 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let start = Instant::now();
     let mut steady = false;
     while solver.time < prm.end_time && solver.step < max_steps {
-        solver.advance()?;
+        if let Err(e) = solver.advance() {
+            // A guard stops every rank at once: the state it tripped on is kept for inspection.
+            if e.is::<GuardStop>() {
+                let path = writer.write(solver.domain.inner.comm(), &solver.p, solver.step, solver.time)?;
+                return Err(e.context(format!("final snapshot {}", path.display())));
+            }
+            return Err(e);
+        }
         if solver.time >= next_output {
             writer.write(solver.domain.inner.comm(), &solver.p, solver.step, solver.time)?;
             next_output += prm.output_interval;

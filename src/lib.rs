@@ -12,6 +12,7 @@ pub mod check;
 pub mod domain;
 pub mod driver;
 pub mod exact_sum;
+pub mod guards;
 pub mod kernel;
 pub mod math;
 pub mod neighbours;

@@ -1,9 +1,11 @@
 //! The `thermosph` command line.
 
 use anyhow::{Context, Result};
+use mpi::collective::CommunicatorCollectives;
 use mpi::topology::Communicator;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
+use thermosph::guards::GuardStop;
 use thermosph::{case, driver, params};
 
 #[derive(Parser)]
@@ -72,10 +74,21 @@ fn main() {
                         print!("{}", driver::report(&s));
                     }
                 }
-                Err(e) => {
-                    eprintln!("thermosph: rank {rank}: error: {e:#}");
-                    world.abort(1);
-                }
+                Err(e) => match e.downcast_ref::<GuardStop>() {
+                    // Every rank stopped together: the ranks that saw the cause report it, and
+                    // all have done so before the job ends.
+                    Some(stop) => {
+                        if stop.cause.is_some() {
+                            eprintln!("thermosph: rank {rank}: stopped: {e:#}");
+                        }
+                        world.barrier();
+                        world.abort(3);
+                    }
+                    None => {
+                        eprintln!("thermosph: rank {rank}: error: {e:#}");
+                        world.abort(1);
+                    }
+                },
             }
         }
     }

@@ -127,6 +127,10 @@ pub struct Params {
     pub subtract_hydrostatic: bool,
     /// Particle shifting coefficient A (0: off).
     pub shifting: f64,
+    /// Fixed time step (s), if the case sets one.
+    pub time_step: Option<f64>,
+    /// Floor of the time step (s).
+    pub min_time_step: f64,
     /// Artificial viscosity coefficient alpha (0: off).
     pub artificial_viscosity: f64,
     /// Heat transport on.
@@ -595,6 +599,20 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     };
     let steady_tolerance = positive("run.steady_tolerance", run.steady_tolerance)?;
     let balance_tolerance = positive("run.balance_tolerance", run.balance_tolerance)?;
+    let at_rest = {
+        let (c, n, a) = (if flow { c0 } else { 0.0 }, if flow { mu / rho0 } else { 0.0 }, if thermal { alpha_max } else { 0.0 });
+        crate::physics::timestep::limits(h, c, n, a, 0.0, 0.0).into_iter().fold(f64::INFINITY, f64::min)
+    };
+    let time_step = match run.time_step {
+        Some(t) if positive("run.time_step", t)? > at_rest => {
+            return Err(err("run.time_step", t.to_string(), format!("exceeds the stability limit at rest, {at_rest:.4e} s (acoustic, viscous and thermal)")));
+        }
+        t => t,
+    };
+    let min_time_step = match run.min_time_step {
+        Some(t) => positive("run.min_time_step", t)?,
+        None => 1e-3 * at_rest,
+    };
 
     Ok(Params {
         title: case.title.clone(),
@@ -647,6 +665,8 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         steady_tolerance,
         balance_tolerance,
         stop_at_steady: run.stop_at_steady,
+        time_step,
+        min_time_step,
     })
 }
 

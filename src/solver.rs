@@ -4,6 +4,7 @@
 
 use crate::domain::Domain;
 use crate::exact_sum::ExactSum;
+use crate::guards::{self, GuardStop};
 use crate::math::Vector;
 use crate::neighbours::Neighbours;
 use crate::params::Params;
@@ -91,7 +92,7 @@ impl<D: Domain> Solver<D> {
             halo_words: 0,
         };
         s.compute_rates()?;
-        (s.dt, s.v_max) = s.time_step();
+        (s.dt, s.v_max) = s.time_step()?;
         Ok(s)
     }
 
@@ -125,13 +126,22 @@ impl<D: Domain> Solver<D> {
     }
 
     /// The global time step from the four limits, and the global largest speed.
-    fn time_step(&self) -> (f64, f64) {
+    /// A case's fixed time step must stay within the limits, and no step may fall below the
+    /// floor: either stops the run (a guard).
+    fn time_step(&self) -> anyhow::Result<(f64, f64)> {
         let (v, a) = timestep::local_maxima(&self.p);
         let (v, a) = (self.domain.max(v), self.domain.max(a));
         let c0 = if self.prm.flow { self.prm.c0 } else { 0.0 };
         let nu = if self.prm.flow { self.prm.nu } else { 0.0 };
         let alpha = if self.prm.thermal { self.prm.alpha_max } else { 0.0 };
-        (timestep::limits(self.prm.h, c0, nu, alpha, v, a).into_iter().fold(f64::INFINITY, f64::min), v)
+        let limit = timestep::limits(self.prm.h, c0, nu, alpha, v, a).into_iter().fold(f64::INFINITY, f64::min);
+        let stop = |cause: String| Err(GuardStop { step: self.step, cause: Some(cause) }.into());
+        match self.prm.time_step {
+            Some(dt) if dt > limit => stop(format!("run.time_step = {dt:e} s exceeds the stability limit {limit:.4e} s (|v|max {v:.4e} m/s, |a|max {a:.4e} m/s^2)")),
+            _ if limit < self.prm.min_time_step => stop(format!("the time step limit {limit:.4e} s fell below its floor run.min_time_step = {:.4e} s (|v|max {v:.4e} m/s, |a|max {a:.4e} m/s^2)", self.prm.min_time_step)),
+            Some(dt) => Ok((dt, v)),
+            None => Ok((limit, v)),
+        }
     }
 
     /// Half kick of velocity and internal energy of the owned fluid, T = U/c_p (eq. 15).
@@ -165,17 +175,10 @@ impl<D: Domain> Solver<D> {
                     let v = p.vel[i];
                     p.pos[i] += v * dt + p.shift.as_ref().map_or(Vector::zeros(), |s| s[i] * shift_scale);
                     self.domain.wrap(&mut p.pos[i]);
-                    let x = p.pos[i];
-                    anyhow::ensure!(
-                        x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]),
-                        "step {}: fluid particle {} left the domain (position {:?}, velocity {:?})",
-                        self.step + 1,
-                        p.gid[i],
-                        x.as_slice(),
-                        v.as_slice()
-                    );
                 }
             }
+            // Before the exchange, which needs every particle inside the domain.
+            self.guard(self.step, guards::escaped(&self.p, lo, hi))?;
         }
         self.t_integrate += t.elapsed();
         self.compute_rates()?;
@@ -185,7 +188,17 @@ impl<D: Domain> Solver<D> {
         self.time += dt;
         self.step += 1;
         self.accumulate(dt);
-        (self.dt, self.v_max) = self.time_step();
+        self.guard(self.step, guards::unphysical(&self.p, &self.prm))?;
+        (self.dt, self.v_max) = self.time_step()?;
+        Ok(())
+    }
+
+    /// Agree over all ranks whether a guard tripped on any after `step` steps: then every rank
+    /// stops with a `GuardStop`, carrying `cause` where it tripped.
+    fn guard(&self, step: u64, cause: Option<String>) -> anyhow::Result<()> {
+        if self.domain.max(if cause.is_some() { 1.0 } else { 0.0 }) > 0.0 {
+            return Err(GuardStop { step, cause }.into());
+        }
         Ok(())
     }
 

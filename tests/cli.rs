@@ -232,6 +232,34 @@ fn snapshots_hold_only_the_fields_the_scene_has() {
     }
 }
 
+/// A run that blows up (the inviscid tank without its damping and hydrostatic split) stops on
+/// every rank with the step, the particle and the cause, and leaves a readable final snapshot
+/// of the state it stopped in.
+#[test]
+fn a_run_that_blows_up_stops_with_the_cause_and_a_final_snapshot() {
+    let dir = tmp("blowup");
+    let case = root().join("cases/hydrostatic_tank.toml");
+    let sets = ["--set", "resolution.nx=20", "--set", "flow.artificial_viscosity=0", "--set", "flow.subtract_hydrostatic=false"];
+    let out = mpirun(2, &[&["run", case.to_str().unwrap(), "--out", dir.to_str().unwrap()][..], &sets].concat());
+    assert!(!out.status.success());
+    assert_ne!(out.status.code(), Some(124), "timed out: the job hung");
+    let err = String::from_utf8_lossy(&out.stderr);
+    let line = err.lines().find(|l| l.contains("stopped:")).unwrap_or_else(|| panic!("{err}"));
+    assert!(line.contains("fluid particle") && (line.contains("left the domain") || line.contains("number density") || line.contains("non-finite")), "{line}");
+    let step: u64 = line.split("after step ").nth(1).unwrap().split(':').next().unwrap().parse().unwrap();
+    let snap = line.split("final snapshot ").nth(1).unwrap().split(": after step").next().unwrap();
+    let f = hdf5::File::open(snap).unwrap();
+    assert_eq!(f.attr("step").unwrap().read_scalar::<u64>().unwrap(), step);
+    assert!(step > 100, "stopped at step {step}");
+}
+
+/// A fixed time step above the stability limits is rejected, naming the limit.
+#[test]
+fn check_rejects_a_time_step_above_the_stability_limit() {
+    let err = check_error(&seed_text().replace("[run]\n", "[run]\ntime_step = 100.0\n"));
+    assert!(err.contains("run.time_step") && err.contains("100") && err.contains("stability limit"), "{err}");
+}
+
 /// An error on the ranks ends the job with a non-zero exit and the cause, not a hang.
 #[test]
 fn a_bad_case_ends_a_parallel_run_with_the_cause() {

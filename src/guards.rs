@@ -1,0 +1,64 @@
+//! Guards: a run stops, on every rank at once, as soon as its state is no longer physical (a
+//! non-finite value, a particle outside the domain, a number density far from the lattice's, or
+//! a time step collapsing below its floor). No warn-and-continue: the driver writes a final
+//! snapshot for inspection and the job exits non-zero with the step, the particle and the cause.
+
+use crate::params::Params;
+use crate::particles::{Particles, FLUID};
+
+/// Number density bounds as fractions of the lattice's n0: far outside what compression,
+/// thermal expansion and the kernel sums at walls produce.
+pub const DENSITY_BOUNDS: (f64, f64) = (0.5, 2.0);
+
+/// A run stopped by a guard. Every rank returns one; `cause` is set on the ranks that saw it.
+#[derive(Debug)]
+pub struct GuardStop {
+    /// Steps completed when the guard tripped: the step of the final snapshot.
+    pub step: u64,
+    /// What this rank saw, if it tripped here.
+    pub cause: Option<String>,
+}
+
+impl std::fmt::Display for GuardStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.cause {
+            Some(c) => write!(f, "after step {}: {c}", self.step),
+            None => write!(f, "after step {}: stopped by a guard on another rank", self.step),
+        }
+    }
+}
+
+impl std::error::Error for GuardStop {}
+
+/// The first owned fluid particle whose position is non-finite or outside the box `lo`..`hi`.
+pub fn escaped(p: &Particles, lo: crate::math::Vector, hi: crate::math::Vector) -> Option<String> {
+    (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
+        let x = p.pos[i];
+        let inside = x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]);
+        (!inside).then(|| format!("in the next drift, fluid particle {} left the domain (position {:?}, velocity {:?})", p.gid[i], x.as_slice(), p.vel[i].as_slice()))
+    })
+}
+
+/// The first owned fluid particle with a non-finite velocity, acceleration, temperature or
+/// heating rate, or a number density outside `DENSITY_BOUNDS`.
+pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
+    (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
+        let finite = |name: &str, ok: bool| (!ok).then(|| format!("fluid particle {} has a non-finite {name}", p.gid[i]));
+        let ratio = p.n[i] / prm.n0;
+        finite("velocity", p.vel[i].iter().all(|c| c.is_finite()))
+            .or_else(|| finite("acceleration", p.acc.as_ref().map_or(true, |a| a[i].iter().all(|c| c.is_finite()))))
+            .or_else(|| finite("temperature", p.temp.as_ref().map_or(true, |t| t[i].is_finite())))
+            .or_else(|| finite("heating rate", p.energy_rate.as_ref().map_or(true, |r| r[i].is_finite())))
+            .or_else(|| {
+                (!(DENSITY_BOUNDS.0..=DENSITY_BOUNDS.1).contains(&ratio)).then(|| {
+                    format!(
+                        "fluid particle {} has number density {ratio:.4} n0, outside [{}, {}] n0 (position {:?})",
+                        p.gid[i],
+                        DENSITY_BOUNDS.0,
+                        DENSITY_BOUNDS.1,
+                        p.pos[i].as_slice()
+                    )
+                })
+            })
+    })
+}
