@@ -30,12 +30,21 @@ impl std::fmt::Display for GuardStop {
 
 impl std::error::Error for GuardStop {}
 
-/// The first owned fluid particle whose position is non-finite or outside the box `lo`..`hi`.
-pub fn escaped(p: &Particles, lo: crate::math::Vector, hi: crate::math::Vector) -> Option<String> {
+/// The first owned fluid particle whose position is non-finite, outside the domain or behind
+/// the surface of a wall.
+pub fn escaped(p: &Particles, prm: &Params) -> Option<String> {
+    let (lo, hi) = (prm.origin(), prm.far_corner());
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let x = p.pos[i];
+        let state = format!("(position {:?}, velocity {:?})", x.as_slice(), p.vel[i].as_slice());
         let inside = x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]);
-        (!inside).then(|| format!("in the next drift, fluid particle {} left the domain (position {:?}, velocity {:?})", p.gid[i], x.as_slice(), p.vel[i].as_slice()))
+        if !inside {
+            return Some(format!("in the next drift, fluid particle {} left the domain {state}", p.gid[i]));
+        }
+        prm.walls
+            .iter()
+            .find(|w| w.distance(&x) < 0.0)
+            .map(|w| format!("in the next drift, fluid particle {} entered the {} wall {state}", p.gid[i], w.side))
     })
 }
 

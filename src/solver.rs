@@ -167,7 +167,6 @@ impl<D: Domain> Solver<D> {
         let t = Instant::now();
         self.kick(0.5 * dt);
         if self.prm.flow {
-            let (lo, hi) = (self.prm.origin(), self.prm.far_corner());
             let shift_scale = self.v_max * dt;
             let p = &mut self.p;
             for i in 0..p.n_owned {
@@ -178,7 +177,7 @@ impl<D: Domain> Solver<D> {
                 }
             }
             // Before the exchange, which needs every particle inside the domain.
-            self.guard(self.step, guards::escaped(&self.p, lo, hi))?;
+            self.guard(self.step, guards::escaped(&self.p, &self.prm))?;
         }
         self.t_integrate += t.elapsed();
         self.compute_rates()?;

@@ -1,0 +1,72 @@
+#!/usr/bin/env python3
+"""The hard cases at full length: each runs to steady state (or its end time) and must keep every
+guard of the solver (a tripped guard stops the run and is recorded), and at steady state the
+heat in through the hot wall must equal the heat out through the cold one within 1%.
+
+    python3 scripts/hard_cases.py [--ranks 2] [--out docs/hard_cases] [--runs out/hard]
+                                  [--quick] [--force] [--bin PATH]
+
+Writes OUT/hard_cases.md and OUT/hard_cases.csv from the runs' summary.json files. --quick
+runs 200 steps of each (a smoke test of the script; nothing reaches steady state).
+"""
+import argparse, csv, pathlib
+
+from runs import BIN, ROOT, run_case
+
+CASES = [  # (name, case file under cases/, overrides)
+    ("Ra 1e6, 30 x 30", "hard/ra1e6_coarse.toml", []),
+    ("Ra 1e7, 40 x 40", "hard/ra1e7_coarse.toml", []),
+    ("thermal expansion, beta dT 0.2, 30 x 30", "cavity_ra1e5_thermal_expansion.toml", ["resolution.nx=30"]),
+    ("conductivity jump 1:1000", "hard/conductivity_jump_1000.toml", []),
+    ("Pr 0.01", "hard/prandtl_0.01.toml", []),
+    ("Pr 7", "hard/prandtl_7.toml", []),
+    ("Ra 1e5, 16 x 16", "hard/coarse_16.toml", []),
+    ("hydrostatic tank, 10 s", "hydrostatic_tank.toml", []),
+]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ranks", type=int, default=2)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "hard_cases"))
+    ap.add_argument("--runs", default=str(ROOT / "out" / "hard"))
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--bin", default=BIN)
+    a = ap.parse_args()
+    rows = []
+    for name, case, sets in CASES:
+        out = pathlib.Path(a.runs) / (pathlib.Path(case).stem + ("_quick" if a.quick else ""))
+        s = run_case(ROOT / "cases" / case, out, sets + (["run.max_steps=200"] if a.quick else []), a.ranks, a.bin, a.force)
+        row = {"case": name, "file": case}
+        if s is None:
+            row["status"] = "stopped: " + (out / "failed.txt").read_text().strip().replace(",", ";")
+            rows.append(row)
+            continue
+        thermal = s["rayleigh"] > 0 and s["nu_hot"] != 0.0
+        balance = abs(s["nu_hot"] - s["nu_cold"]) / abs(s["nu_hot"]) if thermal else None
+        if not s["steady"]:
+            status = "held to its end, not steady"
+        else:
+            status = "held, steady" + ("" if balance is None or balance < 0.01 else ", heat balance off by more than 1%")
+        row.update({"status": status,
+                    "steady": s["steady"], "steps": s["steps"], "wall_s": round(s["wall_seconds"], 1),
+                    "Nu_hot": round(s["nu_hot"], 4), "Nu_cold": round(s["nu_cold"], 4),
+                    "heat_balance_%": "" if balance is None else round(100 * balance, 3),
+                    "u_max": round(s["u_max"], 4), "v_max": round(s["v_max"], 4)})
+        rows.append(row)
+    fields = max((list(r) for r in rows), key=len)
+    outdir = pathlib.Path(a.out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    with open(outdir / "hard_cases.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    md = "| " + " | ".join(fields) + " |\n|" + "---|" * len(fields) + "\n"
+    md += "".join("| " + " | ".join(str(r.get(k, "")) for k in fields) + " |\n" for r in rows)
+    (outdir / "hard_cases.md").write_text(md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
