@@ -36,15 +36,15 @@ pub fn escaped(p: &Particles, prm: &Params) -> Option<String> {
     let (lo, hi) = (prm.origin(), prm.far_corner());
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let x = p.pos[i];
-        let state = format!("(position {:?}, velocity {:?})", x.as_slice(), p.vel[i].as_slice());
+        let state = || format!("(position {:?}, velocity {:?})", x.as_slice(), p.vel[i].as_slice());
         let inside = x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]);
         if !inside {
-            return Some(format!("in the next drift, fluid particle {} left the domain {state}", p.gid[i]));
+            return Some(format!("in the next drift, fluid particle {} left the domain {}", p.gid[i], state()));
         }
         prm.walls
             .iter()
             .find(|w| w.distance(&x) < 0.0)
-            .map(|w| format!("in the next drift, fluid particle {} entered the {} wall {state}", p.gid[i], w.side))
+            .map(|w| format!("in the next drift, fluid particle {} entered the {} wall {}", p.gid[i], w.side, state()))
     })
 }
 
