@@ -12,9 +12,9 @@ figure needs of a run (summary.json and the fluid's final positions, velocities 
 temperatures) is kept as OUT/runs/CASE.h5, and a model with a record is not run again unless
 --force. Writes OUT/figure1.png and OUT/models.md, OUT/models.csv.
 """
-import argparse, csv, json, pathlib
+import argparse, json, pathlib
 
-from runs import BIN, ROOT, final_snapshot, run_case
+from runs import BIN, ROOT, final_snapshot, run_case, write_table
 
 MODELS = [
     ("Boussinesq", "cavity_ra1e5_boussinesq.toml"),
@@ -56,17 +56,8 @@ def main():
         fields.append((name, snap))
     rows.append({"model": "de Vahl Davis 1983", "steady": "", "time_L2/a": "", "steps": "", "Nu_hot": ref["nu"], "Nu_cold": ref["nu"],
                  "u_max": ref["u_max"], "y_u_max": ref["y_u_max"], "v_max": ref["v_max"], "x_v_max": ref["x_v_max"]})
-    outdir = pathlib.Path(a.out)
-    outdir.mkdir(parents=True, exist_ok=True)
-    with open(outdir / "models.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    md = "| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]) + "\n"
-    md += "".join("| " + " | ".join(str(v) for v in r.values()) + " |\n" for r in rows)
-    (outdir / "models.md").write_text(md)
-    print(md)
-    plot(fields, outdir / "figure1.png")
+    write_table(rows, a.out, "models")
+    plot(fields, pathlib.Path(a.out) / "figure1.png")
 
 
 def write_record(path, summary, snap):

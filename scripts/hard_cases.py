@@ -9,9 +9,9 @@ heat in through the hot wall must equal the heat out through the cold one within
 Writes OUT/hard_cases.md and OUT/hard_cases.csv from the runs' summary.json files. --quick
 runs 200 steps of each (a smoke test of the script; nothing reaches steady state).
 """
-import argparse, csv, pathlib
+import argparse, pathlib
 
-from runs import BIN, ROOT, run_case
+from runs import BIN, ROOT, run_case, write_table
 
 CASES = [  # (name, case file under cases/, overrides)
     ("Ra 1e6, 30 x 30", "hard/ra1e6_coarse.toml", []),
@@ -55,17 +55,7 @@ def main():
                     "heat_balance_%": "" if balance is None else round(100 * balance, 3),
                     "u_max": round(s["u_max"], 4), "v_max": round(s["v_max"], 4)})
         rows.append(row)
-    fields = max((list(r) for r in rows), key=len)
-    outdir = pathlib.Path(a.out)
-    outdir.mkdir(parents=True, exist_ok=True)
-    with open(outdir / "hard_cases.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
-    md = "| " + " | ".join(fields) + " |\n|" + "---|" * len(fields) + "\n"
-    md += "".join("| " + " | ".join(str(r.get(k, "")) for k in fields) + " |\n" for r in rows)
-    (outdir / "hard_cases.md").write_text(md)
-    print(md)
+    write_table(rows, a.out, "hard_cases")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Running thermosph from the scripts: one case under mpirun into its own folder, reused when
 its summary.json (or a recorded failure) is already there."""
-import json, os, pathlib, subprocess
+import csv, json, os, pathlib, subprocess
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 BIN = str(ROOT / "target" / "release" / "thermosph")
@@ -41,3 +41,20 @@ def final_snapshot(out):
     with h5py.File(snaps[-1], "r") as f:
         fluid = f["kind"][:] == 0
         return {k: f[k][:][fluid] for k in ("position", "velocity", "temperature") if k in f}
+
+
+def write_table(rows, outdir, stem):
+    """Write `rows` (dicts; the columns of the longest) as OUTDIR/STEM.csv and a markdown table
+    OUTDIR/STEM.md, print the markdown and return it."""
+    fields = max((list(r) for r in rows), key=len)
+    outdir = pathlib.Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    with open(outdir / f"{stem}.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    md = "| " + " | ".join(fields) + " |\n|" + "---|" * len(fields) + "\n"
+    md += "".join("| " + " | ".join(str(r.get(k, "")) for k in fields) + " |\n" for r in rows)
+    (outdir / f"{stem}.md").write_text(md)
+    print(md)
+    return md

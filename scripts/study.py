@@ -21,7 +21,7 @@ import argparse, csv, json, math, pathlib
 
 import numpy as np
 
-from runs import BIN, ROOT, final_snapshot, run_case
+from runs import BIN, ROOT, final_snapshot, run_case, write_table
 
 BENCH = {}
 with open(ROOT / "cases" / "reference" / "de_vahl_davis_1983.csv") as f:
@@ -171,18 +171,8 @@ def main():
         profs[(ra, nx, kernel, option)] = {k: np.array(v) for k, v in rec["profiles"].items()}
     if not rows:
         raise SystemExit("no runs to tabulate yet")
-    fields = max((list(r) for r in rows), key=len)
-    outdir = pathlib.Path(a.out)
-    outdir.mkdir(parents=True, exist_ok=True)
-    with open(outdir / "study.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
-    md = "| " + " | ".join(fields) + " |\n|" + "---|" * len(fields) + "\n"
-    md += "".join("| " + " | ".join(str(r.get(k, "")) for k in fields) + " |\n" for r in rows)
-    (outdir / "study.md").write_text(md)
-    print(md)
-    plots([r for r in rows if "Nu" in r], profs, outdir)
+    write_table(rows, a.out, "study")
+    plots([r for r in rows if "Nu" in r], profs, pathlib.Path(a.out))
 
 
 def plots(rows, profs, outdir):

@@ -7,9 +7,9 @@ Default cases: the four Boussinesq cavities in cases/. Writes OUT/validation.md 
 OUT/validation.csv from the runs' summary.json files (nothing is typed in). A run whose
 summary.json exists is reused unless --force.
 """
-import argparse, csv, pathlib, sys
+import argparse, pathlib, sys
 
-from runs import ROOT, run_case
+from runs import ROOT, run_case, write_table
 
 ap = argparse.ArgumentParser()
 ap.add_argument("cases", nargs="*")
@@ -34,12 +34,4 @@ for case in cases:
         "u_max": round(s["u_max"], 3), "u_err_%": round(err(s["u_max"], "u_max"), 2), "y_u_max": round(s["y_u_max"], 4),
         "v_max": round(s["v_max"], 3), "v_err_%": round(err(s["v_max"], "v_max"), 2), "x_v_max": round(s["x_v_max"], 4),
     })
-pathlib.Path(a.out).mkdir(parents=True, exist_ok=True)
-with open(pathlib.Path(a.out) / "validation.csv", "w", newline="") as f:
-    w = csv.DictWriter(f, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-md = "| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]) + "\n"
-md += "".join("| " + " | ".join(str(v) for v in r.values()) + " |\n" for r in rows)
-(pathlib.Path(a.out) / "validation.md").write_text(md)
-print(md)
+write_table(rows, a.out, "validation")
