@@ -46,14 +46,21 @@ impl SnapshotWriter {
         Self { dir: dir.to_path_buf(), total, case_text, written: Vec::new(), fields }
     }
 
-    /// Write one snapshot collectively (every rank must call this).
+    /// Write one snapshot collectively (every rank must call this). The file is written under
+    /// a temporary name and renamed into place once complete and closed, so a run killed at any
+    /// moment leaves every earlier file whole and no partial file under a snapshot's name.
     pub fn write(&mut self, comm: &SimpleCommunicator, p: &Particles, step: u64, time: f64) -> Result<PathBuf> {
         let name = format!("snap_{:06}.h5", self.written.len());
         let path = self.dir.join(&name);
+        let partial = self.dir.join(format!("{name}.partial"));
         let (start, block) = self.redistribute(comm, p);
         let count = block.len() / self.record_width();
-        write_file(comm, &path, &self.fields, self.total, start, count, &block, step, time, &self.case_text)
-            .with_context(|| format!("writing {}", path.display()))?;
+        write_file(comm, &partial, &self.fields, self.total, start, count, &block, step, time, &self.case_text)
+            .with_context(|| format!("writing {}", partial.display()))?;
+        if comm.rank() == 0 {
+            std::fs::rename(&partial, &path).with_context(|| format!("renaming {} into place", partial.display()))?;
+        }
+        comm.barrier();
         self.written.push((name, step, time));
         if comm.rank() == 0 {
             self.write_xdmf()?;
