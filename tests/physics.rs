@@ -37,10 +37,12 @@ fn momentum_is_conserved_without_walls_or_body_force() {
         buoyancy = "none"
         sound_speed = 10.0
         background_pressure = 0.05
+        artificial_viscosity = 0.1
         [run]
         end_time = 1.0
         "#,
     );
+    assert!(prm.effects().iter().any(|e| e == "artificial viscosity"));
     let mut p = initial_particles(&prm);
     for i in 0..p.len() {
         p.vel[i] = Vector::new(noise(2 * i as u64), noise(2 * i as u64 + 1)) * 0.5;
