@@ -35,36 +35,41 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// The case files under cases/ and cases/hard/.
+fn shipped_cases() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = ["cases", "cases/hard"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(root().join(d)).unwrap().map(|e| e.unwrap().path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    v.sort();
+    v
+}
+
 #[test]
 fn check_accepts_every_shipped_case() {
-    for entry in std::fs::read_dir(root().join("cases")).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "toml") {
-            let out = run(&["check", path.to_str().unwrap()]);
-            let text = String::from_utf8_lossy(&out.stdout);
-            assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
-            for word in ["particles:", "h = ", "dt limits", "active effects:", "pipeline stages:"] {
-                assert!(text.contains(word), "{}: no `{word}` in\n{text}", path.display());
-            }
-            // Heated scenes show Ra and Pr, lid-driven ones Re, flows their sound speed.
-            let needs = [("isothermal", "Ra = "), ("isothermal", "Pr = "), ("sliding", "Re = "), ("pressure force", "c0 = ")];
-            for (scene, word) in needs {
-                assert!(!text.contains(scene) || text.contains(word), "{}: no `{word}` in\n{text}", path.display());
-            }
+    for path in shipped_cases() {
+        let out = run(&["check", path.to_str().unwrap()]);
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+        for word in ["particles:", "h = ", "dt limits", "active effects:", "pipeline stages:"] {
+            assert!(text.contains(word), "{}: no `{word}` in\n{text}", path.display());
+        }
+        // Heated scenes show Ra and Pr, lid-driven ones Re, flows their sound speed.
+        let needs = [("isothermal", "Ra = "), ("isothermal", "Pr = "), ("sliding", "Re = "), ("pressure force", "c0 = ")];
+        for (scene, word) in needs {
+            assert!(!text.contains(scene) || text.contains(word), "{}: no `{word}` in\n{text}", path.display());
         }
     }
 }
 
 #[test]
 fn every_shipped_case_runs_a_few_steps_on_two_ranks() {
-    for entry in std::fs::read_dir(root().join("cases")).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "toml") {
-            let dir = tmp("case");
-            let out = mpirun(2, &["run", path.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "5"]);
-            assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
-            assert_eq!(summary(&dir)["steps"], 5, "{}", path.display());
-        }
+    for path in shipped_cases() {
+        let dir = tmp("case");
+        let out = mpirun(2, &["run", path.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "5"]);
+        assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+        assert_eq!(summary(&dir)["steps"], 5, "{}", path.display());
     }
 }
 
