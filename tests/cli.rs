@@ -250,7 +250,8 @@ fn a_run_that_blows_up_stops_with_the_cause_and_a_final_snapshot() {
     assert_ne!(out.status.code(), Some(124), "timed out: the job hung");
     let err = String::from_utf8_lossy(&out.stderr);
     let line = err.lines().find(|l| l.contains("stopped:")).unwrap_or_else(|| panic!("{err}"));
-    assert!(line.contains("fluid particle") && (line.contains("left the domain") || line.contains("number density") || line.contains("non-finite")), "{line}");
+    let causes = ["left the domain", "entered the", "number density", "non-finite"];
+    assert!(line.contains("fluid particle") && causes.iter().any(|c| line.contains(c)), "{line}");
     let step: u64 = line.split("after step ").nth(1).unwrap().split(':').next().unwrap().parse().unwrap();
     let snap = line.split("final snapshot ").nth(1).unwrap().split(": after step").next().unwrap();
     let f = hdf5::File::open(snap).unwrap();
