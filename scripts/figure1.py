@@ -31,16 +31,16 @@ def main():
     ap.add_argument("--modified-end-time", type=float, default=133.0, help="s, free-fall units of that case")
     ap.add_argument("--bin", default=BIN)
     ap.add_argument("--force", action="store_true")
-    ap.add_argument("--existing", action="store_true", help="use the runs already done, start none")
+    ap.add_argument("--existing", action="store_true", help="use the records and finished runs, start none")
     a = ap.parse_args()
     rows, fields = [], []
     for name, case in MODELS:
         record = pathlib.Path(a.out) / "runs" / (pathlib.Path(case).stem + ".h5")
         if not record.exists() or a.force:
-            if a.existing:
-                print(f"{name}: no record {record}, left out")
-                continue
             out = pathlib.Path(a.runs) / pathlib.Path(case).stem
+            if a.existing and not (out / "summary.json").exists():
+                print(f"{name}: no record {record} and no finished run in {out}, left out")
+                continue
             sets = [f"run.end_time={a.modified_end_time}"] if "modified" in case else []
             s = run_case(ROOT / "cases" / case, out, sets, a.ranks, a.bin, a.force)
             if s is None:
@@ -54,6 +54,8 @@ def main():
                      "v_max": round(s["v_max"], 2), "x_v_max": round(s["x_v_max"], 4)})
         snap["velocity"] = snap["velocity"] / s["velocity_unit"]
         fields.append((name, snap))
+    if not rows:
+        raise SystemExit("no model has a record or a finished run yet")
     rows.append({"model": "de Vahl Davis 1983", "steady": "", "time_L2/a": "", "steps": "", "Nu_hot": ref["nu"], "Nu_cold": ref["nu"],
                  "u_max": ref["u_max"], "y_u_max": ref["y_u_max"], "v_max": ref["v_max"], "x_v_max": ref["x_v_max"]})
     write_table(rows, a.out, "models")
