@@ -12,14 +12,20 @@ use crate::particles::{Particles, FLUID};
 
 /// Number density of every owned fluid particle from all its neighbours (fluid and wall).
 pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params) {
-    let wall_weight = |j: usize| {
-        let group = &prm.walls[(p.kind[j] - 1) as usize];
-        let t = group.temperature.or(p.temp.as_ref().map(|t| t[j])).unwrap_or(prm.t_ref);
-        prm.rest_density(p.pos[j].y, t) / prm.rho0
-    };
+    // Each wall particle's weight once, not once per pair.
+    let weight: Vec<f64> = (0..p.len())
+        .map(|j| match p.kind[j] {
+            FLUID => 1.0,
+            k => {
+                let group = &prm.walls[(k - 1) as usize];
+                let t = group.temperature.or(p.temp.as_ref().map(|t| t[j])).unwrap_or(prm.t_ref);
+                prm.rest_density(p.pos[j].y, t) / prm.rho0
+            }
+        })
+        .collect();
     for i in 0..p.n_owned {
         if p.kind[i] == FLUID {
-            let ni = nb.pairs_of(i).map(|(j, w, _)| if p.kind[j] == FLUID { w } else { w * wall_weight(j) }).sum();
+            let ni = nb.pairs_of(i).map(|(j, w, _)| if p.kind[j] == FLUID { w } else { w * weight[j] }).sum();
             p.n[i] = ni;
         }
     }

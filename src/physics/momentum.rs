@@ -10,17 +10,17 @@ use crate::physics::{eta2, BodyForce, Hydrostatic};
 pub fn pressure_force(p: &mut Particles, nb: &Neighbours, mass: f64, split: Option<&Hydrostatic>) {
     let pr = p.p.as_ref().expect("pressure field");
     let acc = p.acc.as_mut().expect("acceleration field");
-    let (pos, n) = (&p.pos, &p.n);
-    let flow_pressure = |j: usize| split.map_or(pr[j], |s| pr[j] - s.pressure(pos[j].y)) / (n[j] * n[j]);
+    let pos = &p.pos;
+    // p/n^2 of every particle (halo included) once, not once per pair.
+    let q: Vec<f64> = (0..pos.len()).map(|j| split.map_or(pr[j], |s| pr[j] - s.pressure(pos[j].y)) / (p.n[j] * p.n[j])).collect();
     for i in 0..p.n_owned {
         if p.kind[i] != FLUID {
             continue;
         }
-        let pi = flow_pressure(i);
         let mut a = crate::math::Vector::zeros();
         for (j, _, f) in nb.pairs_of(i) {
             let grad = (pos[i] - pos[j]) * f;
-            a -= grad * (pi + flow_pressure(j));
+            a -= grad * (q[i] + q[j]);
         }
         acc[i] += a / mass;
     }
