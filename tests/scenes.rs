@@ -55,3 +55,17 @@ fn the_tank_has_gravity_and_pressure_only_and_the_cavity_everything() {
         assert!(names.contains(&stage), "{stage} missing from {names:?}");
     }
 }
+
+/// A fluid particle behind a wall surface trips the guard at the next drift, naming the
+/// particle and the wall.
+#[test]
+fn a_particle_behind_a_wall_stops_the_run() {
+    let prm = shipped("lid_driven_re100.toml");
+    let mut p = initial_particles(&prm);
+    p.pos[0].x = -0.1 * prm.dx;
+    let mut s = Solver::new(prm, p, SerialDomain).unwrap();
+    let e = s.advance().expect_err("the guard must trip");
+    let stop = e.downcast_ref::<thermosph::guards::GuardStop>().expect("a guard stop");
+    let cause = stop.cause.as_deref().unwrap();
+    assert!(cause.contains("fluid particle 0 entered the left wall"), "{cause}");
+}
