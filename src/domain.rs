@@ -15,9 +15,10 @@ pub trait Domain {
     fn rank(&self) -> usize;
     /// Number of ranks.
     fn size(&self) -> usize;
-    /// Move owned particles that left this strip to their new owner, then rebuild the halo with
-    /// every field present.
-    fn exchange(&mut self, p: &mut Particles) -> anyhow::Result<()>;
+    /// Move owned particles that left this strip to their new owner with every field present,
+    /// then rebuild the halo with `halo` (in the order of `Particles::fields`; the halo
+    /// copies' other fields are zero until refreshed).
+    fn exchange(&mut self, p: &mut Particles, halo: &[Field]) -> anyhow::Result<()>;
     /// Refresh `fields` of the halo copies from their owners.
     fn refresh_halo(&mut self, p: &mut Particles, fields: &[Field]);
     /// Global minimum.
@@ -30,7 +31,7 @@ pub trait Domain {
     fn sum_count(&self, x: u64) -> u64;
     /// All ranks' `words` concatenated in rank order, on rank 0 (empty elsewhere).
     fn gather_root(&self, words: &[f64]) -> Vec<f64>;
-    /// Halo words sent by this rank in the last exchange and refreshes (for profiling).
+    /// Halo words sent by this rank since the start (for profiling).
     fn halo_words(&self) -> u64;
 }
 
@@ -45,7 +46,7 @@ impl Domain for SerialDomain {
     fn size(&self) -> usize {
         1
     }
-    fn exchange(&mut self, p: &mut Particles) -> anyhow::Result<()> {
+    fn exchange(&mut self, p: &mut Particles, _: &[Field]) -> anyhow::Result<()> {
         p.drop_halo();
         Ok(())
     }
@@ -176,7 +177,7 @@ impl Domain for MpiDomain {
         self.size
     }
 
-    fn exchange(&mut self, p: &mut Particles) -> anyhow::Result<()> {
+    fn exchange(&mut self, p: &mut Particles, halo: &[Field]) -> anyhow::Result<()> {
         p.drop_halo();
         let fields = p.fields();
         // Migration.
@@ -196,7 +197,7 @@ impl Domain for MpiDomain {
         if self.size > 1 {
             p.retain_owned(&keep);
             for buf in self.swap(&out, TAG_MIGRATE) {
-                p.push_packed(&buf);
+                p.push_packed(&buf, &fields);
             }
             p.n_owned = p.len();
             for i in 0..p.n_owned {
@@ -218,19 +219,19 @@ impl Domain for MpiDomain {
             let x = p.pos[i].x;
             if x < self.lo + self.width && self.rank > 0 {
                 self.send[0].push(i);
-                p.pack(i, &fields, &mut out[0]);
+                p.pack(i, halo, &mut out[0]);
             }
             if x >= self.hi - self.width && self.rank + 1 < self.size {
                 self.send[1].push(i);
-                p.pack(i, &fields, &mut out[1]);
+                p.pack(i, halo, &mut out[1]);
             }
         }
-        self.halo_words = (out[0].len() + out[1].len()) as u64;
+        self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_HALO);
-        let w = p.width(&fields);
+        let w = p.width(halo);
         for side in 0..2 {
             let start = p.len();
-            p.push_packed(&got[side]);
+            p.push_packed(&got[side], halo);
             self.recv[side] = (start, got[side].len() / w);
         }
         Ok(())

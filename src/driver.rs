@@ -130,16 +130,21 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     progress.finish();
     writer.write(solver.domain.inner.comm(), &solver.p, solver.step, solver.time)?;
 
-    // Centre-line maxima from all fluid particles, gathered in global-id order on rank 0.
+    // Centre-line maxima from all fluid particles, gathered in global-id order on rank 0 (none
+    // where the particles never move).
     let p = &solver.p;
-    let mut words = Vec::new();
-    for i in 0..p.n_owned {
-        if p.kind[i] == FLUID {
-            p.pack(i, &[Field::Gid, Field::Position, Field::Velocity], &mut words);
+    let (maxima, lid_driven) = if p.vel.is_some() {
+        let mut words = Vec::new();
+        for i in 0..p.n_owned {
+            if p.kind[i] == FLUID {
+                p.pack(i, &[Field::Gid, Field::Position, Field::Velocity], &mut words);
+            }
         }
-    }
-    let gathered = solver.domain.gather_root(&words);
-    let (maxima, lid_driven) = if rank == 0 { centre_lines(&prm, &gathered) } else { (CentreLineMaxima::default(), None) };
+        let gathered = solver.domain.gather_root(&words);
+        if rank == 0 { centre_lines(&prm, &gathered) } else { (CentreLineMaxima::default(), None) }
+    } else {
+        (CentreLineMaxima::default(), None)
+    };
 
     let last = solver.windows.last().copied().unwrap_or_default();
     let mut stage_seconds: BTreeMap<String, f64> = solver
@@ -152,7 +157,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     stage_seconds.insert("halo_exchange".into(), solver.t_exchange.as_secs_f64());
     stage_seconds.insert("neighbour_search".into(), solver.t_neighbours.as_secs_f64());
     stage_seconds.insert("integration".into(), solver.t_integrate.as_secs_f64());
-    let halo_words = solver.domain.sum_count(solver.halo_words);
+    let halo_words = solver.domain.sum_count(solver.domain.halo_words());
     // de Vahl Davis's unit a/L with heat; the velocity scale (e.g. the lid speed) without; m/s
     // in a scene with neither (a fluid at rest).
     let unit_v = if prm.alpha > 0.0 {

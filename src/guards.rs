@@ -36,7 +36,10 @@ pub fn escaped(p: &Particles, prm: &Params) -> Option<String> {
     let (lo, hi) = (prm.origin(), prm.far_corner());
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let x = p.pos[i];
-        let state = || format!("(position {:?}, velocity {:?})", x.as_slice(), p.vel[i].as_slice());
+        let state = || match &p.vel {
+            Some(v) => format!("(position {:?}, velocity {:?})", x.as_slice(), v[i].as_slice()),
+            None => format!("(position {:?})", x.as_slice()),
+        };
         let inside = x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]);
         if !inside {
             return Some(format!("in the next drift, fluid particle {} left the domain {}", p.gid[i], state()));
@@ -54,7 +57,7 @@ pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let finite = |name: &str, ok: bool| (!ok).then(|| format!("fluid particle {} has a non-finite {name}", p.gid[i]));
         let ratio = p.n[i] / prm.n0;
-        finite("velocity", p.vel[i].iter().all(|c| c.is_finite()))
+        finite("velocity", p.vel.as_ref().map_or(true, |v| v[i].iter().all(|c| c.is_finite())))
             .or_else(|| finite("acceleration", p.acc.as_ref().map_or(true, |a| a[i].iter().all(|c| c.is_finite()))))
             .or_else(|| finite("temperature", p.temp.as_ref().map_or(true, |t| t[i].is_finite())))
             .or_else(|| finite("heating rate", p.energy_rate.as_ref().map_or(true, |r| r[i].is_finite())))

@@ -85,6 +85,8 @@ pub trait Column {
     fn push_packed(&mut self, src: &[f64]);
     /// Overwrite particle `i` from `src`.
     fn set_packed(&mut self, i: usize, src: &[f64]);
+    /// Append a zero (a field a halo copy does not carry).
+    fn push_zero(&mut self);
     /// Keep the particles whose `keep` entry is true, in order; entries past `keep` are dropped.
     fn retain_mask(&mut self, keep: &[bool]);
     /// Drop everything from index `n` on.
@@ -117,6 +119,9 @@ macro_rules! scalar_column {
             fn set_packed(&mut self, i: usize, src: &[f64]) {
                 self[i] = $from(src[0]);
             }
+            fn push_zero(&mut self) {
+                self.push($from(0.0));
+            }
             fn retain_mask(&mut self, keep: &[bool]) {
                 retain_by(self, keep)
             }
@@ -147,6 +152,9 @@ impl Column for Vec<Vector> {
     fn set_packed(&mut self, i: usize, src: &[f64]) {
         self[i] = Vector::from_column_slice(&src[..DIM]);
     }
+    fn push_zero(&mut self) {
+        self.push(Vector::zeros());
+    }
     fn retain_mask(&mut self, keep: &[bool]) {
         retain_by(self, keep)
     }
@@ -169,8 +177,8 @@ pub struct Particles {
     pub kind: Vec<Kind>,
     /// Position (m).
     pub pos: Vec<Vector>,
-    /// Velocity (m/s).
-    pub vel: Vec<Vector>,
+    /// Velocity (m/s), present when the particles move.
+    pub vel: Option<Vec<Vector>>,
     /// Acceleration (m/s^2), present when the momentum equation is solved.
     pub acc: Option<Vec<Vector>>,
     /// Number density (1/m^d).
@@ -194,6 +202,7 @@ impl Particles {
     /// Empty storage with the optional fields switched on as asked.
     pub fn new(momentum: bool, thermal: bool, shifting: bool) -> Self {
         Self {
+            vel: momentum.then(Vec::new),
             acc: momentum.then(Vec::new),
             p: momentum.then(Vec::new),
             energy: thermal.then(Vec::new),
@@ -216,9 +225,9 @@ impl Particles {
 
     /// The fields present, in a fixed order.
     pub fn fields(&self) -> Vec<Field> {
-        let mut f = vec![Field::Gid, Field::Kind, Field::Position, Field::Velocity];
-        if self.acc.is_some() {
-            f.push(Field::Acceleration);
+        let mut f = vec![Field::Gid, Field::Kind, Field::Position];
+        if self.vel.is_some() {
+            f.extend([Field::Velocity, Field::Acceleration]);
         }
         f.push(Field::NumberDensity);
         if self.p.is_some() {
@@ -242,7 +251,7 @@ impl Particles {
             Field::Gid => &self.gid,
             Field::Kind => &self.kind,
             Field::Position => &self.pos,
-            Field::Velocity => &self.vel,
+            Field::Velocity => self.vel.as_ref()?,
             Field::Acceleration => self.acc.as_ref()?,
             Field::NumberDensity => &self.n,
             Field::Pressure => self.p.as_ref()?,
@@ -260,7 +269,7 @@ impl Particles {
             Field::Gid => &mut self.gid,
             Field::Kind => &mut self.kind,
             Field::Position => &mut self.pos,
-            Field::Velocity => &mut self.vel,
+            Field::Velocity => self.vel.as_mut()?,
             Field::Acceleration => self.acc.as_mut()?,
             Field::NumberDensity => &mut self.n,
             Field::Pressure => self.p.as_mut()?,
@@ -286,17 +295,23 @@ impl Particles {
         }
     }
 
-    /// Append particles packed with all `fields()` (as `pack` wrote them).
-    pub fn push_packed(&mut self, buf: &[f64]) {
-        let fields = self.fields();
-        let w = self.width(&fields);
+    /// Append particles packed with `fields` (as `pack` wrote them, in the order of
+    /// `fields()`); the other fields present start at zero.
+    pub fn push_packed(&mut self, buf: &[f64], fields: &[Field]) {
+        let w = self.width(fields);
+        let all = self.fields();
+        debug_assert!(all.iter().filter(|f| fields.contains(f)).eq(fields.iter()), "fields out of order");
         for rec in buf.chunks_exact(w) {
             let mut o = 0;
-            for &f in &fields {
+            for &f in &all {
                 let c = self.column_mut(f).expect("field listed by fields()");
-                let cw = c.width();
-                c.push_packed(&rec[o..o + cw]);
-                o += cw;
+                if fields.contains(&f) {
+                    let cw = c.width();
+                    c.push_packed(&rec[o..o + cw]);
+                    o += cw;
+                } else {
+                    c.push_zero();
+                }
             }
         }
     }
@@ -344,7 +359,9 @@ impl Particles {
         self.gid.push(gid);
         self.kind.push(kind);
         self.pos.push(pos);
-        self.vel.push(vel);
+        if let Some(v) = &mut self.vel {
+            v.push(vel);
+        }
         self.n.push(0.0);
         if let Some(a) = &mut self.acc {
             a.push(Vector::zeros());
@@ -380,7 +397,7 @@ mod tests {
         let mut buf = Vec::new();
         a.pack(0, &fields, &mut buf);
         let mut b = Particles::new(true, true, false);
-        b.push_packed(&buf);
+        b.push_packed(&buf, &fields);
         assert_eq!(b.gid, a.gid);
         assert_eq!(b.kind, a.kind);
         assert_eq!(b.pos, a.pos);

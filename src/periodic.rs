@@ -33,10 +33,10 @@ impl<D: Domain> PeriodicY<D> {
         }
     }
 
-    fn add_images(&mut self, p: &mut Particles) {
+    /// Images of the held particles near the ends, with the `fields` the halo carries.
+    fn add_images(&mut self, p: &mut Particles, fields: &[Field]) {
         self.src.clear();
         let Some(h) = self.period else { return };
-        let fields = p.fields();
         let y_offset = p.width(&[Field::Gid, Field::Kind]) + 1;
         let mut buf = Vec::new();
         let held = p.len();
@@ -45,13 +45,13 @@ impl<D: Domain> PeriodicY<D> {
             for shift in [h, -h] {
                 if (shift > 0.0 && y < self.width) || (shift < 0.0 && y >= h - self.width) {
                     let start = buf.len();
-                    p.pack(i, &fields, &mut buf);
+                    p.pack(i, fields, &mut buf);
                     buf[start + y_offset] += shift;
                     self.src.push(i);
                 }
             }
         }
-        p.push_packed(&buf);
+        p.push_packed(&buf, fields);
     }
 }
 
@@ -62,9 +62,9 @@ impl<D: Domain> Domain for PeriodicY<D> {
     fn size(&self) -> usize {
         self.inner.size()
     }
-    fn exchange(&mut self, p: &mut Particles) -> anyhow::Result<()> {
-        self.inner.exchange(p)?;
-        self.add_images(p);
+    fn exchange(&mut self, p: &mut Particles, halo: &[Field]) -> anyhow::Result<()> {
+        self.inner.exchange(p, halo)?;
+        self.add_images(p, halo);
         Ok(())
     }
     fn refresh_halo(&mut self, p: &mut Particles, fields: &[Field]) {

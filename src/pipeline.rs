@@ -24,7 +24,7 @@ pub trait Stage {
     /// Name shown in profiles.
     fn name(&self) -> &'static str;
     /// Fields of neighbours (halo copies included) this stage reads.
-    fn reads(&self) -> &'static [Field];
+    fn reads(&self) -> &[Field];
     /// Fields this stage writes on owned particles.
     fn writes(&self) -> &'static [Field];
     /// Run on the owned particles.
@@ -44,7 +44,7 @@ impl Stage for Density {
         "number_density"
     }
     /// With thermal expansion, the temperature of adiabatic walls from the previous evaluation.
-    fn reads(&self) -> &'static [Field] {
+    fn reads(&self) -> &[Field] {
         match self.prm.eos {
             Some(EquationOfState::ThermalExpansion { .. }) => &[Field::Temperature],
             _ => &[],
@@ -70,7 +70,7 @@ impl Stage for Shifting {
     fn name(&self) -> &'static str {
         "particle_shifting"
     }
-    fn reads(&self) -> &'static [Field] {
+    fn reads(&self) -> &[Field] {
         &[Field::NumberDensity]
     }
     fn writes(&self) -> &'static [Field] {
@@ -89,7 +89,7 @@ impl Stage for Eos {
     fn name(&self) -> &'static str {
         "equation_of_state"
     }
-    fn reads(&self) -> &'static [Field] {
+    fn reads(&self) -> &[Field] {
         &[]
     }
     fn writes(&self) -> &'static [Field] {
@@ -113,7 +113,7 @@ impl Stage for Walls {
     fn name(&self) -> &'static str {
         "adami2012_walls"
     }
-    fn reads(&self) -> &'static [Field] {
+    fn reads(&self) -> &[Field] {
         &[Field::NumberDensity, Field::Pressure, Field::Temperature, Field::Velocity]
     }
     fn writes(&self) -> &'static [Field] {
@@ -132,7 +132,7 @@ impl Stage for Pressure {
     fn name(&self) -> &'static str {
         "pressure_force"
     }
-    fn reads(&self) -> &'static [Field] {
+    fn reads(&self) -> &[Field] {
         &[Field::NumberDensity, Field::Pressure]
     }
     fn writes(&self) -> &'static [Field] {
@@ -153,7 +153,7 @@ impl Stage for ArtificialViscosity {
     fn name(&self) -> &'static str {
         "artificial_viscosity"
     }
-    fn reads(&self) -> &'static [Field] {
+    fn reads(&self) -> &[Field] {
         &[Field::NumberDensity, Field::Velocity]
     }
     fn writes(&self) -> &'static [Field] {
@@ -173,7 +173,7 @@ impl Stage for Viscous {
     fn name(&self) -> &'static str {
         "viscous_force"
     }
-    fn reads(&self) -> &'static [Field] {
+    fn reads(&self) -> &[Field] {
         &[Field::NumberDensity, Field::Velocity]
     }
     fn writes(&self) -> &'static [Field] {
@@ -196,7 +196,7 @@ impl Stage for Body {
             _ => "gravity",
         }
     }
-    fn reads(&self) -> &'static [Field] {
+    fn reads(&self) -> &[Field] {
         &[]
     }
     fn writes(&self) -> &'static [Field] {
@@ -214,8 +214,8 @@ impl Stage for Conduction {
     fn name(&self) -> &'static str {
         "heat_conduction"
     }
-    fn reads(&self) -> &'static [Field] {
-        &[Field::NumberDensity, Field::Temperature]
+    fn reads(&self) -> &[Field] {
+        &[Field::NumberDensity, Field::Temperature, Field::Conductivity]
     }
     fn writes(&self) -> &'static [Field] {
         &[Field::EnergyRate]
@@ -246,6 +246,20 @@ impl Pipeline {
     /// Stage names, in order.
     pub fn names(&self) -> Vec<&'static str> {
         self.stages.iter().map(|s| s.name()).collect()
+    }
+
+    /// The fields a rebuilt halo carries, in the order of `Particles::fields`: global id, kind
+    /// and position for the neighbour search, and the fields some stage reads before a stage of
+    /// the same evaluation writes them. Every other field a stage reads is refreshed after it
+    /// is written, so it need not travel with the rebuild.
+    pub fn halo_fields(&self, p: &Particles) -> Vec<Field> {
+        let mut needed: BTreeSet<Field> = [Field::Gid, Field::Kind, Field::Position].into();
+        let mut written: BTreeSet<Field> = BTreeSet::new();
+        for s in &self.stages {
+            needed.extend(s.reads().iter().filter(|f| !written.contains(f)));
+            written.extend(s.writes());
+        }
+        p.fields().into_iter().filter(|f| needed.contains(f)).collect()
     }
 
     /// Run every stage once, refreshing stale halo fields before the stage that reads them.

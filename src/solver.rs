@@ -38,6 +38,8 @@ pub struct Solver<D: Domain> {
     /// The physics.
     pub pipeline: Pipeline,
     nb: Neighbours,
+    /// The fields a rebuilt halo carries.
+    halo_fields: Vec<crate::particles::Field>,
     /// Simulated time (s).
     pub time: f64,
     /// Steps taken.
@@ -59,14 +61,13 @@ pub struct Solver<D: Domain> {
     pub t_neighbours: Duration,
     /// Time in the kicks and drift.
     pub t_integrate: Duration,
-    /// Halo words sent, summed over steps (this rank).
-    pub halo_words: u64,
 }
 
 impl<D: Domain> Solver<D> {
     /// Set up from this rank's particles, computing the initial rates and time step.
     pub fn new(prm: Params, p: Particles, domain: D) -> anyhow::Result<Self> {
         let pipeline = Pipeline::new(&prm);
+        let halo_fields = pipeline.halo_fields(&p);
         let domain = PeriodicY::new(domain, prm.periodic_y.then_some(prm.height), prm.support);
         let groups = prm.walls.len();
         let heat_scale = (prm.k * prm.delta_t.max(1e-300)).max(1e-300);
@@ -80,6 +81,7 @@ impl<D: Domain> Solver<D> {
             domain,
             pipeline,
             nb: Neighbours::default(),
+            halo_fields,
             time: 0.0,
             step: 0,
             dt: 0.0,
@@ -89,7 +91,6 @@ impl<D: Domain> Solver<D> {
             t_exchange: Duration::ZERO,
             t_neighbours: Duration::ZERO,
             t_integrate: Duration::ZERO,
-            halo_words: 0,
         };
         s.compute_rates()?;
         (s.dt, s.v_max) = s.time_step()?;
@@ -104,7 +105,7 @@ impl<D: Domain> Solver<D> {
         let fixed = !self.prm.flow && self.nb.is_built();
         if !fixed {
             let t = Instant::now();
-            self.domain.exchange(&mut self.p)?;
+            self.domain.exchange(&mut self.p, &self.halo_fields)?;
             self.t_exchange += t.elapsed();
             let t = Instant::now();
             let (p, origin) = (&self.p, self.prm.origin());
@@ -121,7 +122,6 @@ impl<D: Domain> Solver<D> {
         }
         self.report.wall_heat.iter_mut().for_each(|s| s.clear());
         self.t_exchange += self.pipeline.run(&mut self.p, &self.nb, &mut self.domain, &mut self.report, fixed);
-        self.halo_words += self.domain.halo_words();
         Ok(())
     }
 
@@ -151,8 +151,8 @@ impl<D: Domain> Solver<D> {
             if p.kind[i] != FLUID {
                 continue;
             }
-            if let Some(a) = &p.acc {
-                p.vel[i] += a[i] * half_dt;
+            if let (Some(v), Some(a)) = (&mut p.vel, &p.acc) {
+                v[i] += a[i] * half_dt;
             }
             if let (Some(u), Some(r), Some(t)) = (&mut p.energy, &p.energy_rate, &mut p.temp) {
                 u[i] += r[i] * half_dt;
@@ -169,9 +169,10 @@ impl<D: Domain> Solver<D> {
         if self.prm.flow {
             let shift_scale = self.v_max * dt;
             let p = &mut self.p;
+            let vel = p.vel.as_ref().expect("velocity field");
             for i in 0..p.n_owned {
                 if p.kind[i] == FLUID {
-                    let v = p.vel[i];
+                    let v = vel[i];
                     p.pos[i] += v * dt + p.shift.as_ref().map_or(Vector::zeros(), |s| s[i] * shift_scale);
                     self.domain.wrap(&mut p.pos[i]);
                 }
@@ -206,9 +207,11 @@ impl<D: Domain> Solver<D> {
             w.add(s.value() * dt);
         }
         let p = &self.p;
-        for i in 0..p.n_owned {
-            if p.kind[i] == FLUID {
-                self.window_ke.add(0.5 * self.prm.mass * p.vel[i].norm_squared() * dt);
+        if let Some(vel) = &p.vel {
+            for i in 0..p.n_owned {
+                if p.kind[i] == FLUID {
+                    self.window_ke.add(0.5 * self.prm.mass * vel[i].norm_squared() * dt);
+                }
             }
         }
         if self.time - self.window_start >= self.prm.steady_window {
@@ -276,9 +279,10 @@ impl<D: Domain> Solver<D> {
         (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).map(|i| self.prm.mass * u[i]).sum()
     }
 
-    /// Total momentum sum m v over owned fluid, this rank.
+    /// Total momentum sum m v over owned fluid, this rank (zero when the particles never move).
     pub fn local_momentum(&self) -> crate::math::Vector {
         let p = &self.p;
-        (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).map(|i| p.vel[i] * self.prm.mass).sum()
+        let Some(vel) = &p.vel else { return Vector::zeros() };
+        (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).map(|i| vel[i] * self.prm.mass).sum()
     }
 }

@@ -220,12 +220,12 @@ fn snapshots_read_back_with_the_values_written() {
 }
 
 /// An isothermal scene's snapshots hold no temperature or energy datasets, and a conduction
-/// scene's no pressure.
+/// scene's no pressure and no velocity.
 #[test]
 fn snapshots_hold_only_the_fields_the_scene_has() {
     for (case, absent, present) in [
-        ("lid_driven_re100.toml", ["temperature", "energy"], "pressure"),
-        ("slab_conduction_jump.toml", ["pressure", "acceleration"], "temperature"),
+        ("lid_driven_re100.toml", ["temperature", "internal_energy", "conductivity"], "pressure"),
+        ("slab_conduction_jump.toml", ["pressure", "acceleration", "velocity"], "temperature"),
     ] {
         let dir = tmp("fields");
         let out = mpirun(2, &["run", root().join("cases").join(case).to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "3"]);

@@ -25,7 +25,7 @@ fn hold(case: &str, overrides: &[&str], steps: u64) -> f64 {
     let mut worst = 0.0f64;
     while s.step < steps {
         s.advance().unwrap_or_else(|e| panic!("{case}: {e:#}"));
-        let ke: f64 = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).map(|i| 0.5 * prm.mass * s.p.vel[i].norm_squared()).sum();
+        let ke: f64 = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).map(|i| 0.5 * prm.mass * s.p.vel.as_ref().expect("velocity")[i].norm_squared()).sum();
         worst = worst.max(ke / bound);
     }
     assert_eq!(fluid(&s), n_fluid, "{case}: fluid particles lost");

@@ -45,18 +45,18 @@ fn momentum_is_conserved_without_walls_or_body_force() {
     assert!(prm.effects().iter().any(|e| e == "artificial viscosity"));
     let mut p = initial_particles(&prm);
     for i in 0..p.len() {
-        p.vel[i] = Vector::new(noise(2 * i as u64), noise(2 * i as u64 + 1)) * 0.5;
+        p.vel.as_mut().expect("velocity")[i] = Vector::new(noise(2 * i as u64), noise(2 * i as u64 + 1)) * 0.5;
     }
     let mut s = Solver::new(prm, p, SerialDomain).unwrap();
     let before = s.local_momentum();
-    let scale: f64 = (0..s.p.n_owned).map(|i| s.prm.mass * s.p.vel[i].norm()).sum();
+    let scale: f64 = (0..s.p.n_owned).map(|i| s.prm.mass * s.p.vel.as_ref().expect("velocity")[i].norm()).sum();
     for _ in 0..200 {
         s.advance().unwrap();
     }
     let drift = (s.local_momentum() - before).norm() / scale;
     assert!(drift < 1e-13, "relative momentum change {drift:e}");
     // The flow did something: velocities changed.
-    let moved: f64 = (0..s.p.n_owned).map(|i| s.p.vel[i].norm()).sum();
+    let moved: f64 = (0..s.p.n_owned).map(|i| s.p.vel.as_ref().expect("velocity")[i].norm()).sum();
     assert!(moved.is_finite() && moved > 0.0);
 }
 
@@ -120,7 +120,7 @@ fn conserves_thermal_energy(text: &str) {
     let t = s.p.temp.as_ref().unwrap();
     let mixed = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID && t[i] > 0.05 && t[i] < 0.95).count();
     assert!(mixed > 20, "only {mixed} particles between the two temperatures");
-    let speed = (0..s.p.n_owned).map(|i| s.p.vel[i].norm()).fold(0.0, f64::max);
+    let speed = (0..s.p.n_owned).map(|i| s.p.vel.as_ref().expect("velocity")[i].norm()).fold(0.0, f64::max);
     assert!(speed > 0.0, "buoyancy moved nothing");
 }
 
@@ -224,7 +224,7 @@ fn stokes_limit_cavity_matches_the_clamped_plate() {
             for i in 0..s.p.n_owned {
                 if s.p.kind[i] == FLUID {
                     let wk = kernel.w((at - s.p.pos[i]).norm());
-                    uw += wk * s.p.vel[i].x;
+                    uw += wk * s.p.vel.as_ref().expect("velocity")[i].x;
                     w += wk;
                 }
             }
@@ -277,7 +277,7 @@ fn viscous_force_of_a_parabolic_profile_is_exact_on_the_lattice() {
     for i in 0..p.len() {
         if p.kind[i] == FLUID {
             let y = p.pos[i].y;
-            p.vel[i] = Vector::new(4.0 * y * (1.0 - y), 0.0);
+            p.vel.as_mut().expect("velocity")[i] = Vector::new(4.0 * y * (1.0 - y), 0.0);
         }
     }
     let s = Solver::new(prm, p, SerialDomain).unwrap();
@@ -310,7 +310,7 @@ fn hydrostatic_tank(split: bool) -> (f64, f64) {
     let mut speed = 0.0f64;
     while s.time < prm.end_time {
         s.advance().unwrap();
-        speed = fluid.iter().map(|&i| s.p.vel[i].norm()).fold(speed, f64::max);
+        speed = fluid.iter().map(|&i| s.p.vel.as_ref().expect("velocity")[i].norm()).fold(speed, f64::max);
     }
     let by_gid = |p: &thermosph::particles::Particles, g: u64| p.pos[p.gid.iter().position(|&x| x == g).unwrap()];
     let moved = fluid.iter().map(|&i| (s.p.pos[i] - by_gid(&start, s.p.gid[i])).norm()).fold(0.0, f64::max);

@@ -22,7 +22,7 @@ fn a_conduction_scene_runs_no_momentum_stage_and_never_moves() {
     let mut s = Solver::new(prm.clone(), start.clone(), SerialDomain).unwrap();
     let names = s.pipeline.names();
     assert_eq!(names, ["number_density", "adami2012_walls", "heat_conduction"], "{names:?}");
-    assert!(s.p.p.is_none() && s.p.acc.is_none() && s.p.shift.is_none());
+    assert!(s.p.p.is_none() && s.p.acc.is_none() && s.p.shift.is_none() && s.p.vel.is_none());
     for _ in 0..300 {
         s.advance().unwrap();
     }
@@ -53,6 +53,25 @@ fn the_tank_has_gravity_and_pressure_only_and_the_cavity_everything() {
     let names = cavity.pipeline.names();
     for stage in ["number_density", "equation_of_state", "adami2012_walls", "particle_shifting", "pressure_force", "viscous_force", "boussinesq_buoyancy", "heat_conduction"] {
         assert!(names.contains(&stage), "{stage} missing from {names:?}");
+    }
+}
+
+/// A rebuilt halo carries identity, position and only the fields a stage reads before this
+/// evaluation writes them: never pressure, number density, acceleration or heating rate, which
+/// are refreshed after they are computed or never read from neighbours.
+#[test]
+fn the_halo_carries_only_the_fields_read_before_they_are_written() {
+    use thermosph::particles::Field::*;
+    for (case, want) in [
+        ("slab_conduction_jump.toml", vec![Gid, Kind, Position, Temperature, Conductivity]),
+        ("lid_driven_re100.toml", vec![Gid, Kind, Position, Velocity]),
+        ("hydrostatic_tank.toml", vec![Gid, Kind, Position, Velocity]),
+        ("cavity_ra1e5_boussinesq.toml", vec![Gid, Kind, Position, Velocity, Temperature]),
+        ("cavity_ra1e5_thermal_expansion.toml", vec![Gid, Kind, Position, Velocity, Temperature]),
+    ] {
+        let prm = shipped(case);
+        let s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+        assert_eq!(s.pipeline.halo_fields(&s.p), want, "{case}");
     }
 }
 

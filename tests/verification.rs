@@ -173,7 +173,7 @@ fn poiseuille_errors(nx: usize, times: &[f64]) -> Vec<f64> {
         -g / (2.0 * nu) * x * (1.0 - x) + series
     };
     let v_max = g / (8.0 * nu);
-    let err = |p: &Particles, i: usize, time: f64| (p.vel[i] - Vector::new(0.0, exact(p.pos[i].x, time))).norm() / v_max;
+    let err = |p: &Particles, i: usize, time: f64| (p.vel.as_ref().expect("velocity")[i] - Vector::new(0.0, exact(p.pos[i].x, time))).norm() / v_max;
     rms_errors(&prm, times, err)
 }
 
@@ -201,7 +201,7 @@ fn lid_driven_errors(nx: usize) -> (f64, f64) {
     println!("nx = {nx}: steady {} at t = {}", s.is_steady(), s.time);
     let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
     let pos: Vec<_> = fluid.iter().map(|&i| s.p.pos[i]).collect();
-    let vel: Vec<_> = fluid.iter().map(|&i| s.p.vel[i]).collect();
+    let vel: Vec<_> = fluid.iter().map(|&i| s.p.vel.as_ref().expect("velocity")[i]).collect();
     let k = WendlandC2::new(prm.h);
     let e = thermosph::benchmark::lid_driven_errors(&k, &pos, &vel, 1.0, 1.0, 1.0 / prm.nu).expect("Re = 100");
     (e.l2_u, e.l2_v)

@@ -37,7 +37,9 @@ pub fn wall_state(p: &mut Particles, nb: &Neighbours, prm: &Params) {
             }
             let r = p.pos[i] - p.pos[j];
             sw += w;
-            sv += p.vel[j] * w;
+            if let Some(v) = &p.vel {
+                sv += v[j] * w;
+            }
             ss += group.distance(&p.pos[j]) * w;
             let tj = p.temp.as_ref().map_or(0.0, |t| t[j]);
             st += tj * w;
@@ -60,8 +62,10 @@ pub fn wall_state(p: &mut Particles, nb: &Neighbours, prm: &Params) {
                 None => {}
             }
         }
-        let vw = group.velocity;
-        p.vel[i] = if has_fluid { vw - (sv / sw - vw) * ratio } else { vw };
+        if let Some(v) = &mut p.vel {
+            let vw = group.velocity;
+            v[i] = if has_fluid { vw - (sv / sw - vw) * ratio } else { vw };
+        }
         match (eos, &mut p.p) {
             (Some(eos), Some(pr)) => {
                 // An isothermal wall's own temperature, not its extrapolated ghost value, goes

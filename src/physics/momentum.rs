@@ -31,6 +31,7 @@ pub fn pressure_force(p: &mut Particles, nb: &Neighbours, mass: f64, split: Opti
 /// mirrored no-slip velocity.
 pub fn viscous_force(p: &mut Particles, nb: &Neighbours, mass: f64, mu: f64, h: f64) {
     let acc = p.acc.as_mut().expect("acceleration field");
+    let vel = p.vel.as_ref().expect("velocity field");
     let mu_ij = 2.0 * mu;
     let e2 = eta2(h);
     for i in 0..p.n_owned {
@@ -41,7 +42,7 @@ pub fn viscous_force(p: &mut Particles, nb: &Neighbours, mass: f64, mu: f64, h: 
         for (j, _, f) in nb.pairs_of(i) {
             let d2 = (p.pos[i] - p.pos[j]).norm_squared();
             let c = d2 * f / (d2 + e2) / (p.n[i] * p.n[j]);
-            a += (p.vel[i] - p.vel[j]) * (mu_ij * c);
+            a += (vel[i] - vel[j]) * (mu_ij * c);
         }
         acc[i] += a / mass;
     }
@@ -68,6 +69,7 @@ pub fn body_force(p: &mut Particles, body: &BodyForce, mass: f64, split: Option<
 /// pairwise antisymmetric, so momentum is conserved.
 pub fn artificial_viscosity(p: &mut Particles, nb: &Neighbours, mass: f64, alpha: f64, c0: f64, h: f64) {
     let acc = p.acc.as_mut().expect("acceleration field");
+    let vel = p.vel.as_ref().expect("velocity field");
     let (e2, coef) = (eta2(h), alpha * c0 * h);
     for i in 0..p.n_owned {
         if p.kind[i] != FLUID {
@@ -76,7 +78,7 @@ pub fn artificial_viscosity(p: &mut Particles, nb: &Neighbours, mass: f64, alpha
         let mut a = crate::math::Vector::zeros();
         for (j, _, f) in nb.pairs_of(i) {
             let r = p.pos[i] - p.pos[j];
-            let vr = (p.vel[i] - p.vel[j]).dot(&r);
+            let vr = (vel[i] - vel[j]).dot(&r);
             if vr < 0.0 {
                 let rho_ij = 0.5 * mass * (p.n[i] + p.n[j]);
                 let mu = vr / (r.norm_squared() + e2);

@@ -10,7 +10,9 @@ pub fn local_maxima(p: &Particles) -> (f64, f64) {
         if p.kind[i] != FLUID {
             continue;
         }
-        v = v.max(p.vel[i].norm());
+        if let Some(vel) = &p.vel {
+            v = v.max(vel[i].norm());
+        }
         if let Some(acc) = &p.acc {
             a = a.max(acc[i].norm());
         }
