@@ -287,8 +287,21 @@ pub struct Run {
     /// Floor of the time step (s); default 1e-3 of the stability limit at rest. A run whose
     /// step falls below it stops.
     pub min_time_step: Option<f64>,
+    /// Steps between checkpoints (default 10000; 0: only the final one and those a stop
+    /// request writes).
+    #[serde(default = "default_checkpoint_steps")]
+    pub checkpoint_steps: u64,
+    /// Checkpoints kept: older ones are deleted once a newer one is complete (default 3).
+    #[serde(default = "default_keep_checkpoints")]
+    pub keep_checkpoints: u64,
 }
 
+fn default_checkpoint_steps() -> u64 {
+    10_000
+}
+fn default_keep_checkpoints() -> u64 {
+    3
+}
 fn yes() -> bool {
     true
 }
@@ -311,12 +324,33 @@ impl Default for Run {
             balance_tolerance: default_balance_tolerance(),
             time_step: None,
             min_time_step: None,
+            checkpoint_steps: default_checkpoint_steps(),
+            keep_checkpoints: default_keep_checkpoints(),
         }
     }
 }
 
 /// The 1-based line where dotted `key` is set in `text`, if it is written there.
 pub fn line_of(text: &str, key: &str) -> Option<usize> {
+    // An entry of an array of tables, `name[i].leaf`: the leaf after the (i+1)-th `[[name]]`.
+    if let Some((name, rest)) = key.split_once('[') {
+        let (index, leaf) = rest.split_once("].")?;
+        let index: usize = index.parse().ok()?;
+        let header = format!("[[{name}]]");
+        let (mut count, mut inside) = (0usize, false);
+        for (n, raw) in text.lines().enumerate() {
+            let line = raw.split('#').next().unwrap_or("").trim();
+            if line.starts_with('[') {
+                inside = line == header;
+                count += usize::from(inside);
+                continue;
+            }
+            if inside && count == index + 1 && line.split_once('=').is_some_and(|(k, _)| k.trim() == leaf) {
+                return Some(n + 1);
+            }
+        }
+        return None;
+    }
     let (table, leaf) = match key.rsplit_once('.') {
         Some((t, l)) => (t, l),
         None => ("", key),
@@ -360,13 +394,61 @@ fn key_at(text: &str, line: usize) -> Option<(String, String)> {
     None
 }
 
+/// Every key and table header of `text`: (1-based line, dotted key, value as written; empty
+/// for a header).
+fn entries(text: &str) -> Vec<(usize, String, String)> {
+    let mut table = String::new();
+    let mut out = Vec::new();
+    for (n, raw) in text.lines().enumerate() {
+        let l = raw.split('#').next().unwrap_or("").trim();
+        if l.starts_with('[') && l.ends_with(']') {
+            table = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+            out.push((n + 1, table.clone(), String::new()));
+        } else if let Some((k, v)) = l.split_once('=') {
+            let k = k.trim();
+            let key = if table.is_empty() { k.to_string() } else { format!("{table}.{k}") };
+            out.push((n + 1, key, v.trim().to_string()));
+        }
+    }
+    out
+}
+
+/// Locate a deserialisation error. The parser points at the table for an unknown, missing or
+/// duplicate key; name the key itself and, where it is written, its line and value.
+fn locate(text: &str, e: &toml::de::Error) -> CaseError {
+    let message = e.message().to_string();
+    let line = e.span().map(|s| text[..s.start].matches('\n').count() + 1);
+    let (key, value) = line.and_then(|l| key_at(text, l)).unwrap_or_default();
+    let all = entries(text);
+    let quoted = |prefix: &str| message.strip_prefix(prefix).and_then(|m| m.split('`').next()).map(str::to_string);
+    let table_of = |k: &str| k.rsplit_once('.').map_or(String::new(), |(t, _)| t.to_string());
+    let at = line.unwrap_or(1);
+    if let Some(field) = quoted("unknown field `") {
+        // The first entry at or after the reported line whose last part is the field.
+        if let Some((l, k, v)) = all.iter().find(|(l, k, _)| *l >= at && k.rsplit('.').next() == Some(field.as_str())) {
+            return CaseError { key: k.clone(), value: v.clone(), line: Some(*l), message };
+        }
+    }
+    if let Some(field) = quoted("missing field `") {
+        // The table the parser was in: the header at or before the reported line.
+        let table = all.iter().filter(|(l, _, v)| *l <= at.max(1) + 1 && v.is_empty()).last().map(|(_, k, _)| k.clone()).unwrap_or_default();
+        let header = all.iter().find(|(_, k, v)| *k == table && v.is_empty()).map(|(l, _, _)| *l);
+        let key = if table.is_empty() { field } else { format!("{table}.{field}") };
+        return CaseError { key, value: String::new(), line: header, message: format!("{message} (required)") };
+    }
+    if message.starts_with("duplicate key") {
+        // The second time the key is written.
+        let table = table_of(&key);
+        if let Some((l, k, v)) = all.iter().filter(|(_, k, v)| !v.is_empty() && table_of(k) == table && *k == key).nth(1) {
+            return CaseError { key: k.clone(), value: v.clone(), line: Some(*l), message };
+        }
+    }
+    CaseError { key, value, line, message }
+}
+
 /// Parse `text`, apply `--set key=value` overrides, and deserialise.
 pub fn parse(text: &str, overrides: &[String]) -> Result<Case, CaseError> {
-    let syntax = |e: toml::de::Error| {
-        let line = e.span().map(|s| text[..s.start].lines().count().max(1));
-        let (key, value) = line.and_then(|l| key_at(text, l)).unwrap_or_default();
-        CaseError { key, value, line, message: e.message().to_string() }
-    };
+    let syntax = |e: toml::de::Error| locate(text, &e);
     // The file alone first, so that its errors carry line numbers.
     let case: Case = toml::from_str(text).map_err(syntax)?;
     if overrides.is_empty() {

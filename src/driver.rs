@@ -9,6 +9,7 @@ use crate::output::SnapshotWriter;
 use crate::params::Params;
 use crate::particles::{Field, FLUID};
 use crate::progress::Progress;
+use crate::{restart, stop};
 use crate::setup::initial_particles;
 use crate::solver::Solver;
 use anyhow::{Context, Result};
@@ -69,6 +70,11 @@ pub struct Summary {
     pub halo_bytes_per_step: f64,
     /// Window averages of Nu and kinetic energy.
     pub history: Vec<crate::solver::WindowAverage>,
+    /// The restart file this run continued from, if any.
+    pub restarted_from: Option<PathBuf>,
+    /// What stopped the run before its end (a signal or a STOP file), if anything; the
+    /// checkpoint it wrote continues it.
+    pub stopped_by: Option<String>,
 }
 
 /// Options of `thermosph run`.
@@ -78,6 +84,8 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// Step limit overriding the case.
     pub max_steps: Option<u64>,
+    /// Continue from this snapshot or checkpoint; `latest`: the newest usable one in `out`.
+    pub restart: Option<String>,
 }
 
 /// Run a case on the ranks of `comm`.
@@ -87,48 +95,88 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     if rank == 0 {
         std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     }
-    let all = initial_particles(&prm);
-    let total = all.len() as u64;
-    let fluid = all.kind.iter().filter(|&&k| k == FLUID).count() as u64;
+    let template = initial_particles(&prm);
+    let total = template.len() as u64;
+    let fluid = template.kind.iter().filter(|&&k| k == FLUID).count() as u64;
+    let restart = match opts.restart.as_deref() {
+        None => None,
+        Some("latest") => {
+            let (r, skipped) = restart::latest(&opts.out, &case_text, &template)?;
+            if rank == 0 {
+                skipped.iter().for_each(|s| eprintln!("thermosph: not restarting from {s}"));
+            }
+            Some(r)
+        }
+        Some(file) => Some(restart::read(Path::new(file), &case_text, &template)?),
+    };
+    let restarted_from = restart.as_ref().map(|r| r.path.clone());
+    let (mut all, state) = match restart {
+        Some(r) => (r.particles, Some(r.state)),
+        None => (template, None),
+    };
+    // Strips balanced for the particles as they are now.
     let xs: Vec<f64> = all.pos.iter().map(|p| p.x).collect();
     let cuts = MpiDomain::balanced_cuts(&xs, size);
     let domain = MpiDomain::new(comm, &cuts, prm.support)?;
     let (lo, hi) = domain.strip();
     let keep: Vec<bool> = xs.iter().map(|&x| x >= lo && x < hi).collect();
-    let mut mine = all;
-    mine.retain_owned(&keep);
+    all.retain_owned(&keep);
+    let mine = all;
 
-    let mut solver = Solver::new(prm.clone(), mine, domain)?;
-    let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p);
-    writer.write(solver.domain.inner.comm(), &solver.p, 0, 0.0)?;
+    let (mut solver, mut writer, mut next_output) = match state {
+        None => {
+            let solver = Solver::new(prm.clone(), mine, domain)?;
+            let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, Vec::new());
+            writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), prm.output_interval)?;
+            (solver, writer, prm.output_interval)
+        }
+        Some(state) => {
+            let solver = Solver::resume(prm.clone(), mine, domain, &state.solver)?;
+            let writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, state.snapshots);
+            if rank == 0 {
+                eprintln!("thermosph: continuing from {} at step {}", restarted_from.as_ref().expect("restarted").display(), solver.step);
+            }
+            (solver, writer, state.next_output)
+        }
+    };
     let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
-    let mut next_output = prm.output_interval;
     let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
     let start = Instant::now();
-    let mut steady = false;
-    while solver.time < prm.end_time && solver.step < max_steps {
+    let mut steady = solver.is_steady();
+    let mut stopped_by = None;
+    while solver.time < prm.end_time && solver.step < max_steps && !(steady && prm.stop_at_steady) {
         if let Err(e) = solver.advance() {
             // A guard stops every rank at once: the state it tripped on is kept for inspection.
             if e.is::<GuardStop>() {
-                let path = writer.write(solver.domain.inner.comm(), &solver.p, solver.step, solver.time)?;
+                let path = writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
                 return Err(e.context(format!("final snapshot {}", path.display())));
             }
             return Err(e);
         }
+        let comm = solver.domain.inner.comm();
         if solver.time >= next_output {
-            writer.write(solver.domain.inner.comm(), &solver.p, solver.step, solver.time)?;
             next_output += prm.output_interval;
+            writer.snapshot(comm, &solver.p, solver.state(), next_output)?;
+        }
+        let stop = stop::requested(&solver.domain, &opts.out);
+        if stop.is_some() || (prm.checkpoint_steps > 0 && solver.step % prm.checkpoint_steps == 0) {
+            writer.checkpoint(comm, &solver.p, solver.state(), next_output, prm.keep_checkpoints)?;
+        }
+        if let Some(reason) = stop {
+            stopped_by = Some(reason.to_string());
+            break;
         }
         steady = solver.is_steady();
         let nu = solver.windows.last().map(|w| 0.5 * (w.nu_hot + w.nu_cold));
         progress.update(solver.step, solver.time, solver.dt, nu);
-        if steady && prm.stop_at_steady {
-            break;
-        }
     }
     let wall_seconds = start.elapsed().as_secs_f64();
     progress.finish();
-    writer.write(solver.domain.inner.comm(), &solver.p, solver.step, solver.time)?;
+    // The final snapshot, itself a restart point (to run on past the end); a stopped run has
+    // just written its checkpoint.
+    if stopped_by.is_none() {
+        writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
+    }
 
     // Centre-line maxima from all fluid particles, gathered in global-id order on rank 0 (none
     // where the particles never move).
@@ -191,6 +239,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         stage_seconds,
         halo_bytes_per_step: 8.0 * halo_words as f64 / solver.step.max(1) as f64,
         history: solver.windows.clone(),
+        restarted_from,
+        stopped_by,
     };
     if rank == 0 {
         write_json(&opts.out.join("summary.json"), &summary)?;
@@ -219,8 +269,8 @@ fn centre_lines(prm: &Params, gathered: &[f64]) -> (CentreLineMaxima, Option<Lid
 
 fn write_json(path: &Path, s: &Summary) -> Result<()> {
     let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(s)?)?;
-    std::fs::rename(&tmp, path)?;
+    std::fs::write(&tmp, serde_json::to_string_pretty(s)?).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
@@ -240,6 +290,9 @@ pub fn report(s: &Summary) -> String {
         s.steps, s.time, s.wall_seconds, s.ranks, s.particles, s.steady
     );
     out += &stage_shares(s);
+    if let Some(why) = &s.stopped_by {
+        out += &format!("stopped by {why} after step {}: a checkpoint was written; continue with --restart latest\n", s.steps);
+    }
     if let Some(l) = s.lid_driven {
         out += &format!("lid-driven cavity Re = {:.1}: RMS centre-line error against Ghia et al. 1982: u {:.4}, v {:.4} (lid speed units)\n", l.reynolds, l.l2_u, l.l2_v);
     }

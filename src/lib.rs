@@ -23,5 +23,7 @@ pub mod particles;
 pub mod physics;
 pub mod pipeline;
 pub mod progress;
+pub mod restart;
 pub mod setup;
 pub mod solver;
+pub mod stop;

@@ -30,6 +30,10 @@ enum Command {
         /// Override a case key, e.g. --set resolution.nx=100 (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+        /// Continue from a snapshot or checkpoint file, or `latest`: the newest usable one in
+        /// the output folder. The case must match the file's in every key outside [run].
+        #[arg(long, value_name = "FILE|latest")]
+        restart: Option<String>,
     },
     /// Validate a case and print the derived parameters without running.
     Check {
@@ -60,13 +64,14 @@ fn main() {
                 std::process::exit(2);
             }
         },
-        Command::Run { case, out, max_steps, sets } => {
+        Command::Run { case, out, max_steps, sets, restart } => {
             let universe = mpi::initialize().expect("MPI initialises once");
             install_abort_hook();
+            thermosph::stop::install();
             let world = universe.world();
             let rank = world.rank();
             let result = load(&case, &sets).and_then(|(_, prm, text)| {
-                driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps })
+                driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps, restart })
             });
             match result {
                 Ok(s) => {

@@ -5,29 +5,21 @@
 
 use crate::math::DIM;
 use crate::particles::{Field, Particles};
+use crate::restart::{self, RunState};
+use crate::solver::SolverState;
 use anyhow::{ensure, Context, Result};
 use hdf5::types::VarLenUnicode;
 use hdf5_sys::{h5, h5d, h5p, h5s, h5t};
-use mpi::collective::CommunicatorCollectives;
+use mpi::collective::{CommunicatorCollectives, SystemOperation};
 use mpi::datatype::{Partition, PartitionMut};
 use mpi::topology::{Communicator, SimpleCommunicator};
 use mpi::traits::AsRaw;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// Fields written to snapshots, where present.
-pub const OUTPUT_FIELDS: [Field; 8] = [
-    Field::Gid,
-    Field::Kind,
-    Field::Position,
-    Field::Velocity,
-    Field::NumberDensity,
-    Field::Pressure,
-    Field::Temperature,
-    Field::Conductivity,
-];
-
-/// Writes `snap_NNNNN.h5` files and `snapshots.xmf` into one folder.
+/// Writes `snap_NNNNNN.h5` files and `snapshots.xmf` into one folder, and rotating
+/// `checkpoint_SSSSSSSSSS.h5` files (named by step). Both hold every field present and the run
+/// state, so either is a restart point (`restart`).
 pub struct SnapshotWriter {
     dir: PathBuf,
     total: u64,
@@ -37,34 +29,63 @@ pub struct SnapshotWriter {
 }
 
 impl SnapshotWriter {
-    /// A writer for `total` particles; `case_text` goes into every file as an attribute.
-    pub fn new(dir: &Path, total: u64, case_text: String, p: &Particles) -> Self {
-        let fields = OUTPUT_FIELDS
-            .iter()
-            .filter_map(|&f| p.column(f).map(|c| (f, c.width())))
-            .collect();
-        Self { dir: dir.to_path_buf(), total, case_text, written: Vec::new(), fields }
+    /// A writer for `total` particles with the fields of `p`; `case_text` goes into every file
+    /// as an attribute; `written` lists the snapshots already written (by the run a restart
+    /// continues).
+    pub fn new(dir: &Path, total: u64, case_text: String, p: &Particles, written: Vec<(String, u64, f64)>) -> Self {
+        let fields = p.fields().into_iter().filter_map(|f| p.column(f).map(|c| (f, c.width()))).collect();
+        Self { dir: dir.to_path_buf(), total, case_text, written, fields }
     }
 
-    /// Write one snapshot collectively (every rank must call this). The file is written under
-    /// a temporary name and renamed into place once complete and closed, so a run killed at any
-    /// moment leaves every earlier file whole and no partial file under a snapshot's name.
-    pub fn write(&mut self, comm: &SimpleCommunicator, p: &Particles, step: u64, time: f64) -> Result<PathBuf> {
+    /// Write the next snapshot collectively (every rank must call this); `next_output` is the
+    /// time of the one after it.
+    pub fn snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64) -> Result<PathBuf> {
         let name = format!("snap_{:06}.h5", self.written.len());
-        let path = self.dir.join(&name);
+        self.written.push((name.clone(), solver.step, solver.time));
+        let state = RunState { solver, next_output, snapshots: self.written.clone() };
+        let path = self.write(comm, p, &name, &state)?;
+        if comm.rank() == 0 {
+            self.write_xdmf()?;
+        }
+        Ok(path)
+    }
+
+    /// Write a checkpoint collectively and delete all but the newest `keep` checkpoints.
+    pub fn checkpoint(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64, keep: usize) -> Result<PathBuf> {
+        let name = format!("checkpoint_{:010}.h5", solver.step);
+        let state = RunState { solver, next_output, snapshots: self.written.clone() };
+        let path = self.write(comm, p, &name, &state)?;
+        if comm.rank() == 0 {
+            let mut old: Vec<PathBuf> = std::fs::read_dir(&self.dir)?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|q| q.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("checkpoint_") && n.ends_with(".h5")))
+                .collect();
+            old.sort();
+            for q in &old[..old.len().saturating_sub(keep)] {
+                std::fs::remove_file(q).with_context(|| format!("removing the old checkpoint {}", q.display()))?;
+            }
+        }
+        comm.barrier();
+        Ok(path)
+    }
+
+    /// Write `name` under a temporary name and rename it into place once complete and closed,
+    /// so a run killed at any moment leaves every earlier file whole and no partial file under
+    /// a restart file's name.
+    fn write(&self, comm: &SimpleCommunicator, p: &Particles, name: &str, state: &RunState) -> Result<PathBuf> {
+        let path = self.dir.join(name);
         let partial = self.dir.join(format!("{name}.partial"));
         let (start, block) = self.redistribute(comm, p);
         let count = block.len() / self.record_width();
-        write_file(comm, &partial, &self.fields, self.total, start, count, &block, step, time, &self.case_text)
+        let mut sum = 0u64;
+        comm.all_reduce_into(&restart::checksum(&block, self.record_width()), &mut sum, SystemOperation::sum());
+        let attrs = Attributes { state: serde_json::to_string(state)?, checksum: sum, case_text: &self.case_text };
+        write_file(comm, &partial, &self.fields, self.total, start, count, &block, &state.solver, &attrs)
             .with_context(|| format!("writing {}", partial.display()))?;
         if comm.rank() == 0 {
             std::fs::rename(&partial, &path).with_context(|| format!("renaming {} into place", partial.display()))?;
         }
         comm.barrier();
-        self.written.push((name, step, time));
-        if comm.rank() == 0 {
-            self.write_xdmf()?;
-        }
         Ok(path)
     }
 
@@ -151,6 +172,13 @@ impl SnapshotWriter {
     }
 }
 
+/// The file attributes besides step, time and ranks.
+struct Attributes<'a> {
+    state: String,
+    checksum: u64,
+    case_text: &'a str,
+}
+
 #[allow(clippy::too_many_arguments)]
 fn write_file(
     comm: &SimpleCommunicator,
@@ -160,16 +188,19 @@ fn write_file(
     start: u64,
     count: usize,
     block: &[f64],
-    step: u64,
-    time: f64,
-    case_text: &str,
+    solver: &SolverState,
+    attrs: &Attributes,
 ) -> Result<()> {
     let file = hdf5::File::with_options().with_fapl(|p| p.mpio(comm.as_raw(), None)).create(path)?;
-    file.new_attr::<u64>().create("step")?.write_scalar(&step)?;
-    file.new_attr::<f64>().create("time")?.write_scalar(&time)?;
+    file.new_attr::<u64>().create("step")?.write_scalar(&solver.step)?;
+    file.new_attr::<f64>().create("time")?.write_scalar(&solver.time)?;
     file.new_attr::<u64>().create("ranks")?.write_scalar(&(comm.size() as u64))?;
-    let text: VarLenUnicode = case_text.parse().map_err(|e| anyhow::anyhow!("case text: {e:?}"))?;
-    file.new_attr::<VarLenUnicode>().create("case")?.write_scalar(&text)?;
+    let text = |s: &str| s.parse::<VarLenUnicode>().map_err(|e| anyhow::anyhow!("attribute text: {e:?}"));
+    file.new_attr::<VarLenUnicode>().create("case")?.write_scalar(&text(attrs.case_text)?)?;
+    file.new_attr::<VarLenUnicode>().create("format")?.write_scalar(&text(restart::FORMAT)?)?;
+    file.new_attr::<u64>().create("format_version")?.write_scalar(&restart::FORMAT_VERSION)?;
+    file.new_attr::<VarLenUnicode>().create("state")?.write_scalar(&text(&attrs.state)?)?;
+    file.new_attr::<u64>().create("checksum")?.write_scalar(&attrs.checksum)?;
     let w: usize = fields.iter().map(|(_, w)| w).sum();
     let mut offset = 0;
     for &(f, fw) in fields {

@@ -131,6 +131,10 @@ pub struct Params {
     pub time_step: Option<f64>,
     /// Floor of the time step (s).
     pub min_time_step: f64,
+    /// Steps between checkpoints (0: none but the final one).
+    pub checkpoint_steps: u64,
+    /// Checkpoints kept.
+    pub keep_checkpoints: usize,
     /// Artificial viscosity coefficient alpha (0: off).
     pub artificial_viscosity: f64,
     /// Heat transport on.
@@ -232,6 +236,11 @@ impl Params {
     }
 }
 
+/// Largest Rayleigh number a case may ask for.
+pub const RAYLEIGH_MAX: f64 = 1e10;
+/// Prandtl numbers a case may ask for.
+pub const PRANDTL_RANGE: (f64, f64) = (1e-3, 1e4);
+
 /// Derive and validate. `text` is the file as written (for line numbers); `overridden` the keys
 /// given with `--set`.
 pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, CaseError> {
@@ -285,6 +294,13 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     }
     let h = h_factor * dx;
     let support = crate::with_kernel!(r.kernel, h, k => k.support());
+    if width.min(height) < support {
+        return Err(err(
+            "resolution.nx",
+            r.nx.to_string(),
+            format!("the domain ({width} m x {height} m) is smaller than the kernel support {support:.4} m at this resolution"),
+        ));
+    }
     let min_layers = (support / dx).ceil() as usize;
     let wall_layers = r.wall_layers.unwrap_or(min_layers);
     if wall_layers < min_layers {
@@ -386,6 +402,12 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         (Some(ra), Some(pr)) => {
             let ra = positive("fluid.rayleigh", ra)?;
             let pr = positive("fluid.prandtl", pr)?;
+            if ra > RAYLEIGH_MAX {
+                return Err(err("fluid.rayleigh", ra.to_string(), format!("must be at most {RAYLEIGH_MAX:e}: beyond, the flow is turbulent and 2-D laminar SPH cannot resolve it")));
+            }
+            if !(PRANDTL_RANGE.0..=PRANDTL_RANGE.1).contains(&pr) {
+                return Err(err("fluid.prandtl", pr.to_string(), format!("must lie in [{:e}, {:e}] (liquid metals to oils)", PRANDTL_RANGE.0, PRANDTL_RANGE.1)));
+            }
             if f.conductivity.is_some() {
                 return Err(err("fluid.conductivity", String::new(), "give conductivity or rayleigh/prandtl, not both".into()));
             }
@@ -613,6 +635,9 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         Some(t) => positive("run.min_time_step", t)?,
         None => 1e-3 * at_rest,
     };
+    if run.keep_checkpoints == 0 {
+        return Err(err("run.keep_checkpoints", "0".into(), "must be at least 1: the newest checkpoint is the restart point".into()));
+    }
 
     Ok(Params {
         title: case.title.clone(),
@@ -667,6 +692,8 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         stop_at_steady: run.stop_at_steady,
         time_step,
         min_time_step,
+        checkpoint_steps: run.checkpoint_steps,
+        keep_checkpoints: run.keep_checkpoints as usize,
     })
 }
 

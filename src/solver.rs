@@ -15,7 +15,7 @@ use crate::pipeline::{Pipeline, StepReport};
 use std::time::{Duration, Instant};
 
 /// Window-averaged observables.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WindowAverage {
     /// Window end time (s).
     pub time: f64,
@@ -25,6 +25,27 @@ pub struct WindowAverage {
     pub nu_cold: f64,
     /// Kinetic energy per unit depth (J/m^(3-d)).
     pub kinetic_energy: f64,
+}
+
+/// What a restart needs besides the particles, the same on every rank: the clock, the next
+/// step's size, and the steady-state test's open window as exact global sums (as decimal
+/// integers: JSON numbers cannot hold them), so the run continues bitwise on any rank count.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SolverState {
+    /// Simulated time (s).
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Next time step (s).
+    pub dt: f64,
+    /// Largest fluid speed at the last time-step evaluation (m/s).
+    pub v_max: f64,
+    /// Start of the open window (s).
+    pub window_start: f64,
+    /// Raw exact sums of the open window: wall heat per group, then kinetic energy.
+    pub window_sums: Vec<String>,
+    /// Completed windows.
+    pub windows: Vec<WindowAverage>,
 }
 
 /// The simulation state on one rank.
@@ -66,13 +87,21 @@ pub struct Solver<D: Domain> {
 impl<D: Domain> Solver<D> {
     /// Set up from this rank's particles, computing the initial rates and time step.
     pub fn new(prm: Params, p: Particles, domain: D) -> anyhow::Result<Self> {
+        let domain = PeriodicY::new(domain, prm.periodic_y.then_some(prm.height), prm.support);
+        let mut s = Self::blank(prm, p, domain);
+        s.compute_rates()?;
+        (s.dt, s.v_max) = s.time_step()?;
+        Ok(s)
+    }
+
+    /// The state at time zero before any rate is computed.
+    fn blank(prm: Params, p: Particles, domain: PeriodicY<D>) -> Self {
         let pipeline = Pipeline::new(&prm);
         let halo_fields = pipeline.halo_fields(&p);
-        let domain = PeriodicY::new(domain, prm.periodic_y.then_some(prm.height), prm.support);
         let groups = prm.walls.len();
         let heat_scale = (prm.k * prm.delta_t.max(1e-300)).max(1e-300);
         let ke_scale = (prm.rho0 * prm.width * prm.height * prm.velocity_scale.powi(2)).max(1e-300);
-        let mut s = Self {
+        Self {
             window_heat: vec![ExactSum::new(heat_scale); groups],
             window_ke: ExactSum::new(ke_scale),
             report: StepReport { wall_heat: vec![ExactSum::new(heat_scale); groups] },
@@ -91,10 +120,44 @@ impl<D: Domain> Solver<D> {
             t_exchange: Duration::ZERO,
             t_neighbours: Duration::ZERO,
             t_integrate: Duration::ZERO,
-        };
-        s.compute_rates()?;
-        (s.dt, s.v_max) = s.time_step()?;
+        }
+    }
+
+    /// Continue from a restart: the owned particles with every field as written (rates
+    /// included), and the state. The window sums go to rank 0, so the global sums are as
+    /// they were; no rate is recomputed, so the next step is the one the interrupted run took.
+    pub fn resume(prm: Params, p: Particles, domain: D, state: &SolverState) -> anyhow::Result<Self> {
+        let domain = PeriodicY::new(domain, prm.periodic_y.then_some(prm.height), prm.support);
+        let mut s = Self::blank(prm, p, domain);
+        let groups = s.window_heat.len();
+        anyhow::ensure!(state.window_sums.len() == groups + 1, "the restart holds {} window sums, this case needs {}", state.window_sums.len(), groups + 1);
+        for (k, raw) in state.window_sums.iter().enumerate() {
+            let raw: i128 = raw.parse().map_err(|e| anyhow::anyhow!("window sum {raw:?}: {e}"))?;
+            let sum = if k < groups { &mut s.window_heat[k] } else { &mut s.window_ke };
+            if s.domain.rank() == 0 {
+                sum.add_raw(raw);
+            }
+        }
+        (s.time, s.step, s.dt, s.v_max) = (state.time, state.step, state.dt, state.v_max);
+        s.window_start = state.window_start;
+        s.windows = state.windows.clone();
         Ok(s)
+    }
+
+    /// The state a restart needs (collective: the window sums are reduced over all ranks).
+    pub fn state(&self) -> SolverState {
+        let mut sums: Vec<ExactSum> = self.window_heat.clone();
+        sums.push(self.window_ke);
+        self.domain.sum_exact(&mut sums);
+        SolverState {
+            time: self.time,
+            step: self.step,
+            dt: self.dt,
+            v_max: self.v_max,
+            window_start: self.window_start,
+            window_sums: sums.iter().map(|s| s.raw().to_string()).collect(),
+            windows: self.windows.clone(),
+        }
     }
 
     /// Exchange, neighbour search and every stage: accelerations and heating at the current

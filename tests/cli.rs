@@ -1,39 +1,11 @@
 //! The binary: `check` on every shipped case and on malformed ones, and short runs on 1 and 2
 //! MPI ranks that must agree, with snapshots that read back as written.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::PathBuf;
+use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_thermosph");
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("binary runs")
-}
-
-/// `mpirun -n N thermosph ...` with a timeout, so that a hung collective fails the test.
-fn mpirun(n: usize, args: &[&str]) -> Output {
-    Command::new("timeout")
-        .arg("300")
-        .args(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", &n.to_string(), BIN])
-        .args(args)
-        .env("OMPI_MCA_btl", "self,vader")
-        .env("OMPI_MCA_pml", "ob1")
-        .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
-        .output()
-        .expect("mpirun runs")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    static COUNT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let k = COUNT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-    let d = std::env::temp_dir().join(format!("thermosph-test-{}-{name}-{k}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+mod common;
+use common::*;
 
 /// The case files under cases/ and cases/hard/.
 fn shipped_cases() -> Vec<PathBuf> {
@@ -142,53 +114,6 @@ fn set_overrides_a_key() {
     let out = run(&["check", case.to_str().unwrap(), "--set", "resolution.h_factor=9"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("--set"), "{err}");
-}
-
-fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
-/// A short cavity run at Ra = 1e5 on 1 and on 2 ranks: same summary, bitwise equal snapshots.
-#[test]
-fn one_and_two_ranks_agree_bitwise() {
-    let case = root().join("cases/cavity_ra1e5_boussinesq.toml");
-    let args = |out: &Path| {
-        vec![
-            "run".to_string(),
-            case.to_str().unwrap().to_string(),
-            "--out".into(),
-            out.to_str().unwrap().to_string(),
-            "--max-steps".into(),
-            "400".into(),
-            "--set".into(),
-            "resolution.nx=30".into(),
-            "--set".into(),
-            "run.steady_window=200".into(),
-        ]
-    };
-    let (d1, d2) = (tmp("r1"), tmp("r2"));
-    let a1 = args(&d1);
-    let a2 = args(&d2);
-    let o1 = mpirun(1, &a1.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(o1.status.success(), "{}", String::from_utf8_lossy(&o1.stderr));
-    let o2 = mpirun(2, &a2.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(o2.status.success(), "{}", String::from_utf8_lossy(&o2.stderr));
-    let (s1, s2) = (summary(&d1), summary(&d2));
-    assert_eq!(s2["ranks"], 2);
-    for key in ["steps", "time", "particles", "steady", "nu_hot", "nu_cold", "u_max", "y_u_max", "v_max", "x_v_max", "history"] {
-        assert_eq!(s1[key], s2[key], "{key} differs between 1 and 2 ranks");
-    }
-    assert!(s1["nu_hot"].as_f64().unwrap() > 0.0, "no Nu measured");
-    let last = |d: &Path| {
-        let mut v: Vec<PathBuf> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "h5")).collect();
-        v.sort();
-        v.pop().unwrap()
-    };
-    for ds in ["position", "velocity", "temperature", "pressure", "number_density", "gid", "kind"] {
-        let out = Command::new("h5diff").args([last(&d1).to_str().unwrap(), last(&d2).to_str().unwrap(), &format!("/{ds}")]).output().expect("h5diff runs");
-        assert!(out.status.success(), "h5diff {ds}: {}", String::from_utf8_lossy(&out.stdout));
-    }
-    assert!(std::fs::read_to_string(d2.join("snapshots.xmf")).unwrap().contains("Polyvertex"));
 }
 
 /// The step-0 snapshot holds the initial lattice in global-id order with its attributes.

@@ -1,0 +1,195 @@
+//! Restart files. Every snapshot and every checkpoint holds all fields of every particle (rates
+//! and half-step quantities included) in global-id order, and the run state: clock, next time
+//! step, the steady test's open window as exact sums, the output schedule. A run continued from
+//! one takes exactly the steps the uninterrupted run took, on any rank count.
+//!
+//! A file is checked before it is used: its format and version, the case it was written by
+//! (every key outside `[run]` must agree), the fields the case needs, and a checksum of the data
+//! (the wrapping sum over particles of FNV-1a over the record's 64-bit words, so every rank can
+//! add its block and the order of ranks does not matter).
+
+use crate::particles::Particles;
+use crate::solver::SolverState;
+use anyhow::{bail, ensure, Context, Result};
+use std::path::{Path, PathBuf};
+
+/// Value of the `format` attribute.
+pub const FORMAT: &str = "thermosph restart";
+/// Value of the `format_version` attribute this build writes and reads.
+pub const FORMAT_VERSION: u64 = 1;
+
+/// The run state a restart file carries (the `state` attribute, JSON).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunState {
+    /// The solver's clock and open window.
+    pub solver: SolverState,
+    /// Simulated time of the next snapshot (s).
+    pub next_output: f64,
+    /// Snapshots written so far: file name, step, time (s), for numbering and the XDMF index.
+    pub snapshots: Vec<(String, u64, f64)>,
+}
+
+/// A restart file read and checked: every particle (all owned), and the state.
+pub struct Restart {
+    /// The file.
+    pub path: PathBuf,
+    /// All particles, in global-id order.
+    pub particles: Particles,
+    /// The run state.
+    pub state: RunState,
+}
+
+/// Checksum contribution of records `width` words wide.
+pub fn checksum(records: &[f64], width: usize) -> u64 {
+    records
+        .chunks_exact(width)
+        .map(|rec| {
+            rec.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| {
+                w.to_bits().to_le_bytes().iter().fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+            })
+        })
+        .fold(0u64, u64::wrapping_add)
+}
+
+/// Read and check `path` for the case whose effective TOML is `case_text`; `template` is the
+/// case's initial particles (the fields it needs and the particle count).
+pub fn read(path: &Path, case_text: &str, template: &Particles) -> Result<Restart> {
+    let f = hdf5::File::open(path).map_err(|e| anyhow::anyhow!("{}: not a readable HDF5 file ({e}); it may be truncated", path.display()))?;
+    let attr_text = |name: &str| -> Result<String> {
+        let a = f.attr(name).map_err(|_| anyhow::anyhow!("{}: not a thermosph restart file: no `{name}` attribute", path.display()))?;
+        let v: hdf5::types::VarLenUnicode = a.read_scalar().with_context(|| format!("{}: reading attribute `{name}`", path.display()))?;
+        Ok(v.as_str().to_string())
+    };
+    let attr_u64 = |name: &str| -> Result<u64> {
+        f.attr(name)
+            .and_then(|a| a.read_scalar::<u64>())
+            .map_err(|_| anyhow::anyhow!("{}: not a thermosph restart file: no `{name}` attribute", path.display()))
+    };
+    let format = attr_text("format")?;
+    ensure!(format == FORMAT, "{}: format is {format:?}, not {FORMAT:?}", path.display());
+    let version = attr_u64("format_version")?;
+    ensure!(version == FORMAT_VERSION, "{}: format version {version}; this thermosph reads version {FORMAT_VERSION}", path.display());
+    same_case(&attr_text("case")?, case_text).with_context(|| format!("{} was written by another case", path.display()))?;
+    let state: RunState = serde_json::from_str(&attr_text("state")?).with_context(|| format!("{}: the `state` attribute", path.display()))?;
+
+    let fields = template.fields();
+    let n = template.len();
+    let width = template.width(&fields);
+    let mut records = vec![0.0f64; n * width];
+    let mut offset = 0;
+    for &field in &fields {
+        let name = field.name();
+        let expected: Vec<&str> = fields.iter().map(|f| f.name()).collect();
+        let ds = f.dataset(name).map_err(|_| anyhow::anyhow!("{}: no dataset `{name}`; this case needs {expected:?}", path.display()))?;
+        let w = template.column(field).expect("listed field").width();
+        let words: Vec<f64> = match field {
+            crate::particles::Field::Gid => ds.read_raw::<u64>().map(|v| v.into_iter().map(f64::from_bits).collect()),
+            crate::particles::Field::Kind => ds.read_raw::<u8>().map(|v| v.into_iter().map(f64::from).collect()),
+            _ => ds.read_raw::<f64>(),
+        }
+        .with_context(|| format!("{}: reading dataset `{name}`", path.display()))?;
+        ensure!(words.len() == n * w, "{}: dataset `{name}` holds {} values, this case needs {}", path.display(), words.len(), n * w);
+        for (k, chunk) in words.chunks_exact(w).enumerate() {
+            records[k * width + offset..k * width + offset + w].copy_from_slice(chunk);
+        }
+        offset += w;
+    }
+    let want = attr_u64("checksum")?;
+    let got = checksum(&records, width);
+    ensure!(got == want, "{}: the data's checksum is {got:#018x} but the file records {want:#018x}: the file is corrupted", path.display());
+    let mut particles = template.clone();
+    particles.retain_owned(&[]);
+    particles.push_packed(&records, &fields);
+    particles.n_owned = particles.len();
+    Ok(Restart { path: path.to_path_buf(), particles, state })
+}
+
+/// The restart files in `dir` (snapshots and checkpoints), newest step first.
+fn candidates(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))? {
+        let path = entry?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if !(name.ends_with(".h5") && (name.starts_with("snap_") || name.starts_with("checkpoint_"))) {
+            continue;
+        }
+        let step = hdf5::File::open(&path).and_then(|f| f.attr("step")?.read_scalar::<u64>()).unwrap_or(0);
+        found.push((step, path));
+    }
+    found.sort_by(|a, b| b.cmp(a));
+    Ok(found)
+}
+
+/// The newest restart file in `dir` that passes every check; the ones skipped on the way are
+/// returned with the reason.
+pub fn latest(dir: &Path, case_text: &str, template: &Particles) -> Result<(Restart, Vec<String>)> {
+    let mut skipped = Vec::new();
+    for (_, path) in candidates(dir)? {
+        match read(&path, case_text, template) {
+            Ok(r) => return Ok((r, skipped)),
+            Err(e) => skipped.push(format!("{e:#}")),
+        }
+    }
+    bail!("no usable snapshot or checkpoint in {}{}", dir.display(), skipped.iter().map(|s| format!("\n  skipped: {s}")).collect::<String>())
+}
+
+/// Every key outside `[run]` of the case that wrote the file must equal this case's.
+fn same_case(stored: &str, current: &str) -> Result<()> {
+    let flat = |text: &str| -> Result<Vec<(String, String)>> {
+        let table: toml::Table = text.parse().context("parsing the case text")?;
+        let mut out = Vec::new();
+        flatten("", &toml::Value::Table(table), &mut out);
+        out.retain(|(k, _)| !k.starts_with("run."));
+        Ok(out)
+    };
+    let (there, here) = (flat(stored)?, flat(current)?);
+    let lookup = |v: &[(String, String)], k: &str| v.iter().find(|(key, _)| key == k).map(|(_, x)| x.clone());
+    let mut keys: Vec<&String> = there.iter().chain(here.iter()).map(|(k, _)| k).collect();
+    keys.sort();
+    keys.dedup();
+    for k in keys {
+        let (a, b) = (lookup(&there, k), lookup(&here, k));
+        if a != b {
+            let show = |v: Option<String>| v.unwrap_or_else(|| "not set".into());
+            bail!("key {k} is {} there and {} here", show(a), show(b));
+        }
+    }
+    Ok(())
+}
+
+fn flatten(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                flatten(&key, x, out);
+            }
+        }
+        other => out.push((prefix.to_string(), other.to_string())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checksum_ignores_record_order_and_sees_one_flipped_bit() {
+        let recs = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let swapped = [4.0, 5.0, 6.0, 1.0, 2.0, 3.0];
+        assert_eq!(checksum(&recs, 3), checksum(&swapped, 3));
+        let mut flipped = recs;
+        flipped[4] = f64::from_bits(flipped[4].to_bits() ^ 1);
+        assert_ne!(checksum(&recs, 3), checksum(&flipped, 3));
+        // Records are hashed whole: moving a word between records changes the sum.
+        assert_ne!(checksum(&recs, 3), checksum(&[1.0, 2.0, 6.0, 4.0, 5.0, 3.0], 3));
+    }
+
+    #[test]
+    fn another_case_is_named_by_its_first_differing_key() {
+        let a = "[resolution]\nnx = 30\n[run]\nend_time = 1.0\n";
+        assert!(same_case(a, "[resolution]\nnx = 30\n[run]\nend_time = 5.0\n").is_ok());
+        let e = same_case(a, "[resolution]\nnx = 70\n").unwrap_err().to_string();
+        assert!(e.contains("resolution.nx is 30 there and 70 here"), "{e}");
+    }
+}

@@ -1,0 +1,68 @@
+//! Bitwise reproducibility: the same case on 1, 2, 3 and 4 ranks (oversubscribed on small
+//! machines) gives identical snapshots, dataset by dataset in global-id order, and so does a
+//! repeated run. Neighbour order, reductions and diagnostics do not depend on the
+//! decomposition.
+
+mod common;
+use common::*;
+use std::path::PathBuf;
+
+/// Run `case` with `sets` for `steps` steps on each rank count; return the output folders.
+fn on_ranks(tag: &str, case_file: &str, sets: &[&str], steps: u64, ranks: &[usize]) -> Vec<PathBuf> {
+    ranks
+        .iter()
+        .map(|&n| {
+            let dir = tmp(&format!("{tag}-{n}"));
+            let mut args = vec!["run".to_string(), case(case_file), "--out".into(), dir.to_str().unwrap().into(), "--max-steps".into(), steps.to_string()];
+            for s in sets {
+                args.extend(["--set".to_string(), s.to_string()]);
+            }
+            mpirun_ok(n, &args.iter().map(String::as_str).collect::<Vec<_>>());
+            dir
+        })
+        .collect()
+}
+
+/// Fluid particles whose x crossed `cut` between the first and the last snapshot.
+fn crossings(dir: &std::path::Path, cut: f64) -> usize {
+    let read = |p: PathBuf| -> Vec<f64> { hdf5::File::open(p).unwrap().dataset("position").unwrap().read_raw().unwrap() };
+    let kind: Vec<u8> = hdf5::File::open(last_snapshot(dir)).unwrap().dataset("kind").unwrap().read_raw().unwrap();
+    let (first, last) = (read(h5_files(dir, "snap_")[0].clone()), read(last_snapshot(dir)));
+    (0..kind.len()).filter(|&i| kind[i] == 0 && (first[2 * i] < cut) != (last[2 * i] < cut)).count()
+}
+
+fn assert_identical(dirs: &[PathBuf], what: &str) {
+    let first = last_snapshot(&dirs[0]);
+    for d in &dirs[1..] {
+        let diff = differing_datasets(&first, &last_snapshot(d));
+        assert!(diff.is_empty(), "{what}: {} and {} differ in {diff:?}", dirs[0].display(), d.display());
+        let (s0, s) = (summary(&dirs[0]), summary(d));
+        for key in ["steps", "time", "nu_hot", "nu_cold", "u_max", "y_u_max", "v_max", "x_v_max", "history"] {
+            assert_eq!(s0[key], s[key], "{what}: {key} differs");
+        }
+    }
+}
+
+/// The seed cavity at Ra = 1e5 (30 x 30) after 2000 steps on 1, 2, 3 and 4 ranks; convection
+/// carries particles across every strip boundary on the way.
+#[test]
+fn the_cavity_is_bitwise_identical_on_one_to_four_ranks() {
+    let dirs = on_ranks("cavity", "cavity_ra1e5_boussinesq.toml", &["resolution.nx=30"], 2000, &[1, 2, 3, 4]);
+    assert_identical(&dirs, "Ra = 1e5 cavity");
+    assert!(summary(&dirs[0])["nu_hot"].as_f64().unwrap() > 1.0, "no convection measured");
+    for cut in [0.25, 1.0 / 3.0, 0.5, 2.0 / 3.0, 0.75] {
+        assert!(crossings(&dirs[0], cut) > 10, "too few particles crossed x = {cut}");
+    }
+}
+
+/// The lid-driven cavity (a moving wall, migration through the strips) and the
+/// thermal-expansion cavity (gravity on the equation of state, hydrostatic split) on 1, 3 and
+/// 4 ranks, and a repeated run at the same rank count.
+#[test]
+fn other_scenes_and_repeated_runs_are_bitwise_identical() {
+    let lid = on_ranks("lid", "lid_driven_re100.toml", &["resolution.nx=30"], 1500, &[1, 3, 4, 3]);
+    assert_identical(&lid, "lid-driven cavity");
+    assert!(crossings(&lid[0], 0.5) > 10, "too few particles crossed x = 0.5");
+    let te = on_ranks("te", "cavity_ra1e5_thermal_expansion.toml", &["resolution.nx=24"], 1000, &[1, 2, 4]);
+    assert_identical(&te, "thermal-expansion cavity");
+}
