@@ -47,7 +47,7 @@ fn assert_identical(dirs: &[PathBuf], what: &str) {
 /// carries particles across every strip boundary on the way.
 #[test]
 fn the_cavity_is_bitwise_identical_on_one_to_four_ranks() {
-    let dirs = on_ranks("cavity", "cavity_ra1e5_boussinesq.toml", &["resolution.nx=30"], 2000, &[1, 2, 3, 4]);
+    let dirs = on_ranks("cavity", "cavity_ra1e5_boussinesq.toml", &["resolution.nx=30", "run.steady_window=2000.0"], 2000, &[1, 2, 3, 4]);
     assert_identical(&dirs, "Ra = 1e5 cavity");
     assert!(summary(&dirs[0])["nu_hot"].as_f64().unwrap() > 1.0, "no convection measured");
     for cut in [0.25, 1.0 / 3.0, 0.5, 2.0 / 3.0, 0.75] {
