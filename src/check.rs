@@ -7,8 +7,29 @@ use crate::pipeline::Pipeline;
 use crate::setup::initial_particles;
 use std::fmt::Write;
 
-/// A human-readable description of what the case will run.
-pub fn describe(case: &Case, prm: &Params) -> String {
+/// Keys neither the file nor a `--set` (`overridden`) gives, which took their default, as
+/// `key = value`.
+pub fn defaulted_keys(case: &Case, text: &str, overridden: &[String]) -> Vec<String> {
+    let Ok(effective) = toml::to_string(case) else { return Vec::new() };
+    let Ok(table) = effective.parse::<toml::Table>() else { return Vec::new() };
+    let mut out = Vec::new();
+    let mut stack: Vec<(String, &toml::Value)> = table.iter().map(|(k, v)| (k.clone(), v)).collect();
+    while let Some((key, v)) = stack.pop() {
+        match v {
+            toml::Value::Table(t) => stack.extend(t.iter().map(|(k, x)| (format!("{key}.{k}"), x))),
+            // Arrays of tables (regions) are written whole or not at all.
+            toml::Value::Array(_) if key.starts_with("regions") => {}
+            other if crate::case::line_of(text, &key).is_none() && !overridden.contains(&key) => out.push(format!("{key} = {other}")),
+            _ => {}
+        }
+    }
+    out.sort();
+    out
+}
+
+/// A human-readable description of what the case will run; `text` is the file as written,
+/// `overridden` the keys given with `--set`.
+pub fn describe(case: &Case, prm: &Params, text: &str, overridden: &[String]) -> String {
     let p = initial_particles(prm);
     let fluid = p.kind.iter().filter(|&&k| k == crate::particles::FLUID).count();
     let mut s = String::new();
@@ -70,6 +91,10 @@ pub fn describe(case: &Case, prm: &Params) -> String {
         })?;
         writeln!(s, "active effects: {}", prm.effects().join(", "))?;
         writeln!(s, "pipeline stages: {}", Pipeline::new(prm).names().join(" -> "))?;
+        let defaults = defaulted_keys(case, text, overridden);
+        if !defaults.is_empty() {
+            writeln!(s, "defaults taken: {}", defaults.join(", "))?;
+        }
         Ok(())
     })();
     s

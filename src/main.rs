@@ -45,20 +45,28 @@ enum Command {
     },
 }
 
-fn load(path: &PathBuf, sets: &[String]) -> Result<(case::Case, params::Params, String)> {
+/// The keys of `--set key=value` overrides.
+fn set_keys(sets: &[String]) -> Vec<String> {
+    sets.iter().filter_map(|s| s.split_once('=').map(|(k, _)| k.trim().to_string())).collect()
+}
+
+/// The case as parsed, its parameters, its effective TOML (overrides applied) and the file text.
+fn load(path: &PathBuf, sets: &[String]) -> Result<(case::Case, params::Params, String, String)> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let keys: Vec<String> = sets.iter().filter_map(|s| s.split_once('=').map(|(k, _)| k.trim().to_string())).collect();
+    let keys = set_keys(sets);
     let c = case::parse(&text, sets).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let prm = params::derive(&c, &text, &keys).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let effective = toml::to_string(&c).context("serialising the case")?;
-    Ok((c, prm, effective))
+    Ok((c, prm, effective, text))
 }
 
 fn main() {
     let cli = Cli::parse();
     match cli.command {
         Command::Check { case, sets } => match load(&case, &sets) {
-            Ok((c, prm, _)) => print!("{}", thermosph::check::describe(&c, &prm)),
+            Ok((c, prm, _, text)) => {
+                print!("{}", thermosph::check::describe(&c, &prm, &text, &set_keys(&sets)))
+            }
             Err(e) => {
                 eprintln!("error: {e:#}");
                 std::process::exit(2);
@@ -70,7 +78,7 @@ fn main() {
             thermosph::stop::install();
             let world = universe.world();
             let rank = world.rank();
-            let result = load(&case, &sets).and_then(|(_, prm, text)| {
+            let result = load(&case, &sets).and_then(|(_, prm, text, _)| {
                 driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps, restart })
             });
             match result {

@@ -116,6 +116,17 @@ fn set_overrides_a_key() {
     assert!(!out.status.success() && err.contains("--set"), "{err}");
 }
 
+/// `check` lists the keys that took their default: not those in the file or given with --set.
+#[test]
+fn check_lists_the_defaulted_keys() {
+    let case = root().join("cases/cavity_ra1e5_boussinesq.toml");
+    let out = run(&["check", case.to_str().unwrap(), "--set", "run.keep_checkpoints=5"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().find(|l| l.starts_with("defaults taken:")).expect("a defaults line");
+    assert!(line.contains("run.checkpoint_steps = 10000") && line.contains("flow.subtract_hydrostatic = false"), "{line}");
+    assert!(!line.contains("keep_checkpoints") && !line.contains("resolution.nx") && !line.contains("flow.shifting"), "{line}");
+}
+
 /// The step-0 snapshot holds the initial lattice in global-id order with its attributes.
 #[test]
 fn snapshots_read_back_with_the_values_written() {
