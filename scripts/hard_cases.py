@@ -4,10 +4,12 @@ guard of the solver (a tripped guard stops the run and is recorded), and at stea
 heat in through the hot wall must equal the heat out through the cold one within 1%.
 
     python3 scripts/hard_cases.py [--ranks 2] [--out docs/hard_cases] [--runs out/hard]
-                                  [--quick] [--force] [--bin PATH]
+                                  [--quick] [--force] [--bin PATH] [--cases TEXT...]
 
 Writes OUT/hard_cases.md and OUT/hard_cases.csv from the runs' summary.json files. --quick
-runs 200 steps of each (a smoke test of the script; nothing reaches steady state).
+runs 200 steps of each (a smoke test of the script; nothing reaches steady state). --cases runs
+only the cases whose file name contains one of the texts (to run cases side by side; a later
+run without it reuses their results).
 """
 import argparse, pathlib
 
@@ -33,9 +35,12 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--bin", default=BIN)
+    ap.add_argument("--cases", nargs="*", help="only the cases whose file name contains one of these")
     a = ap.parse_args()
     rows = []
     for name, case, sets in CASES:
+        if a.cases and not any(t in case for t in a.cases):
+            continue
         out = pathlib.Path(a.runs) / (pathlib.Path(case).stem + ("_quick" if a.quick else ""))
         s = run_case(ROOT / "cases" / case, out, sets + (["run.max_steps=200"] if a.quick else []), a.ranks, a.bin, a.force)
         row = {"case": name, "file": case}

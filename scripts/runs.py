@@ -1,5 +1,6 @@
 """Running thermosph from the scripts: one case under mpirun into its own folder, reused when
-its summary.json (or a recorded failure) is already there."""
+its summary.json (or a recorded failure) is already there, and continued from its newest
+checkpoint when an earlier run of it was stopped or killed."""
 import csv, json, os, pathlib, subprocess
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -11,7 +12,8 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
 def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
     """Run `case` with `--set` overrides `sets` into `out` on `ranks` ranks. Returns the summary,
     or None when the run failed; a failure leaves failed.txt with the solver's message and is
-    reused like a finished run unless `force`."""
+    reused like a finished run unless `force`. An unfinished run with checkpoints continues from
+    the newest usable snapshot or checkpoint (`--restart latest`) unless `force`."""
     out = pathlib.Path(out)
     summary, failed = out / "summary.json", out / "failed.txt"
     if not force:
@@ -21,6 +23,8 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
             return None
     cmd = ["mpirun", "--oversubscribe", "-n", str(ranks), binary, "run", str(case), "--out", str(out)]
     cmd += [x for s in sets for x in ("--set", s)]
+    if not force and any(out.glob("checkpoint_*.h5")):
+        cmd += ["--restart", "latest"]
     print(" ".join(cmd), flush=True)
     failed.unlink(missing_ok=True)
     summary.unlink(missing_ok=True)
