@@ -68,6 +68,8 @@ pub struct Summary {
     pub stage_seconds: BTreeMap<String, f64>,
     /// Halo bytes sent per step, all ranks.
     pub halo_bytes_per_step: f64,
+    /// Peak resident memory, summed over ranks (bytes; Linux VmHWM, 0 where unknown).
+    pub peak_memory_bytes: u64,
     /// Window averages of Nu and kinetic energy.
     pub history: Vec<crate::solver::WindowAverage>,
     /// The restart file this run continued from, if any.
@@ -238,6 +240,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         lid_driven,
         stage_seconds,
         halo_bytes_per_step: 8.0 * halo_words as f64 / solver.step.max(1) as f64,
+        peak_memory_bytes: solver.domain.sum_count(peak_resident_bytes()),
         history: solver.windows.clone(),
         restarted_from,
         stopped_by,
@@ -265,6 +268,16 @@ fn centre_lines(prm: &Params, gathered: &[f64]) -> (CentreLineMaxima, Option<Lid
         centre_line_maxima(&k, &pos, &vel, prm.width, prm.height, 400),
         lid.and_then(|u| lid_driven_errors(&k, &pos, &vel, prm.width, u, u * prm.width / prm.nu)),
     ))
+}
+
+/// This process's peak resident set (VmHWM of /proc/self/status), in bytes; 0 where unknown.
+fn peak_resident_bytes() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kb| kb * 1024)
 }
 
 fn write_json(path: &Path, s: &Summary) -> Result<()> {
