@@ -27,6 +27,20 @@ pub fn defaulted_keys(case: &Case, text: &str, overridden: &[String]) -> Vec<Str
     out
 }
 
+/// Keys the file writes that have no effect in this scene: the adiabatic-wall treatment without
+/// adiabatic walls, the reference temperature without a buoyancy model that reads it.
+pub fn unused_keys(prm: &Params, text: &str) -> Vec<String> {
+    use crate::physics::{BodyForce, EquationOfState};
+    let adiabatic = prm.thermal && prm.walls.iter().any(|w| w.temperature.is_none());
+    let reads_t0 = matches!(prm.body, BodyForce::Boussinesq { .. })
+        || matches!(prm.eos, Some(EquationOfState::Modified { .. } | EquationOfState::ThermalExpansion { .. }));
+    [("thermal.adiabatic_walls", !adiabatic), ("thermal.reference_temperature", !reads_t0)]
+        .into_iter()
+        .filter(|&(key, unused)| unused && crate::case::line_of(text, key).is_some())
+        .map(|(key, _)| format!("{key} (line {})", crate::case::line_of(text, key).unwrap_or(0)))
+        .collect()
+}
+
 /// A human-readable description of what the case will run; `text` is the file as written,
 /// `overridden` the keys given with `--set`.
 pub fn describe(case: &Case, prm: &Params, text: &str, overridden: &[String]) -> String {
@@ -91,6 +105,10 @@ pub fn describe(case: &Case, prm: &Params, text: &str, overridden: &[String]) ->
         })?;
         writeln!(s, "active effects: {}", prm.effects().join(", "))?;
         writeln!(s, "pipeline stages: {}", Pipeline::new(prm).names().join(" -> "))?;
+        let unused = unused_keys(prm, text);
+        if !unused.is_empty() {
+            writeln!(s, "unused, no effect in this scene: {}", unused.join(", "))?;
+        }
         let defaults = defaulted_keys(case, text, overridden);
         if !defaults.is_empty() {
             writeln!(s, "defaults taken: {}", defaults.join(", "))?;

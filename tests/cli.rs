@@ -116,6 +116,22 @@ fn set_overrides_a_key() {
     assert!(!out.status.success() && err.contains("--set"), "{err}");
 }
 
+/// `check` lists the keys written without effect in the scene.
+#[test]
+fn check_lists_the_unused_keys() {
+    let slab = std::fs::read_to_string(root().join("cases/slab_conduction_jump.toml")).unwrap();
+    let dir = tmp("unused");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("slab.toml");
+    std::fs::write(&path, slab.replace("[thermal]\n", "[thermal]\nadiabatic_walls = \"mirror\"\nreference_temperature = 0.3\n")).unwrap();
+    let out = run(&["check", path.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().find(|l| l.starts_with("unused")).expect("an unused line");
+    assert!(line.contains("thermal.adiabatic_walls (line 34)") && line.contains("thermal.reference_temperature (line 35)"), "{line}");
+    let seed = run(&["check", root().join("cases/cavity_ra1e5_boussinesq.toml").to_str().unwrap()]);
+    assert!(!String::from_utf8_lossy(&seed.stdout).contains("unused"), "the seed case uses every key");
+}
+
 /// `check` lists the keys that took their default: not those in the file or given with --set.
 #[test]
 fn check_lists_the_defaulted_keys() {
