@@ -294,6 +294,14 @@ pub struct Run {
     /// Checkpoints kept: older ones are deleted once a newer one is complete (default 3).
     #[serde(default = "default_keep_checkpoints")]
     pub keep_checkpoints: u64,
+    /// Steps between load checks: the strips are re-cut when the fullest rank holds more
+    /// than 2% above the mean (default 100; 0: never).
+    #[serde(default = "default_rebalance_steps")]
+    pub rebalance_steps: u64,
+}
+
+fn default_rebalance_steps() -> u64 {
+    100
 }
 
 fn default_checkpoint_steps() -> u64 {
@@ -326,6 +334,7 @@ impl Default for Run {
             min_time_step: None,
             checkpoint_steps: default_checkpoint_steps(),
             keep_checkpoints: default_keep_checkpoints(),
+            rebalance_steps: default_rebalance_steps(),
         }
     }
 }

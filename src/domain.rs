@@ -33,6 +33,39 @@ pub trait Domain {
     fn gather_root(&self, words: &[f64]) -> Vec<f64>;
     /// Halo words sent by this rank since the start (for profiling).
     fn halo_words(&self) -> u64;
+    /// Owned-particle load: (largest count on a rank)/(mean count) - 1.
+    fn imbalance(&self, n_owned: usize) -> f64;
+    /// Re-cut the strips for equal counts of the particles as they are now and move every owned
+    /// particle to its new owner (the halo is dropped; the next exchange rebuilds it). Returns
+    /// false, changing nothing, when the balanced strips would be narrower than the kernel
+    /// support.
+    fn rebalance(&mut self, p: &mut Particles) -> bool;
+}
+
+/// Send `per_rank[r]` to rank r, all ranks at once; returns what this rank received, in rank
+/// order (collective).
+pub fn all_to_all_words(comm: &SimpleCommunicator, per_rank: &[Vec<f64>]) -> Vec<f64> {
+    use mpi::datatype::{Partition, PartitionMut};
+    let size = comm.size() as usize;
+    let send_counts: Vec<i32> = per_rank.iter().map(|v| v.len() as i32).collect();
+    let mut recv_counts = vec![0i32; size];
+    comm.all_to_all_into(&send_counts[..], &mut recv_counts[..]);
+    let displacements = |c: &[i32]| -> Vec<i32> {
+        c.iter()
+            .scan(0, |a, &x| {
+                let d = *a;
+                *a += x;
+                Some(d)
+            })
+            .collect()
+    };
+    let send: Vec<f64> = per_rank.concat();
+    let mut recv = vec![0.0f64; recv_counts.iter().sum::<i32>() as usize];
+    let (sd, rd) = (displacements(&send_counts), displacements(&recv_counts));
+    let s = Partition::new(&send[..], &send_counts[..], &sd[..]);
+    let mut r = PartitionMut::new(&mut recv[..], &recv_counts[..], &rd[..]);
+    comm.all_to_all_varcount_into(&s, &mut r);
+    recv
 }
 
 /// One process, no MPI: no halo, reductions are identities.
@@ -66,6 +99,12 @@ impl Domain for SerialDomain {
     }
     fn halo_words(&self) -> u64 {
         0
+    }
+    fn imbalance(&self, _: usize) -> f64 {
+        0.0
+    }
+    fn rebalance(&mut self, _: &mut Particles) -> bool {
+        false
     }
 }
 
@@ -290,21 +329,58 @@ impl Domain for MpiDomain {
         r
     }
     fn gather_root(&self, words: &[f64]) -> Vec<f64> {
-        let counts: Vec<i32> = {
-            let mut c = vec![0i32; self.size];
-            self.comm.all_gather_into(&(words.len() as i32), &mut c[..]);
-            c
-        };
-        let displs: Vec<i32> = counts.iter().scan(0, |acc, &c| { let d = *acc; *acc += c; Some(d) }).collect();
-        let total: i32 = counts.iter().sum();
-        let mut all = vec![0.0; total as usize];
-        {
-            let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
-            self.comm.all_gather_varcount_into(words, &mut part);
-        }
+        let all = self.gather_all(words);
         if self.rank == 0 { all } else { Vec::new() }
     }
     fn halo_words(&self) -> u64 {
         self.halo_words
+    }
+    fn imbalance(&self, n_owned: usize) -> f64 {
+        let mut counts = vec![0u64; self.size];
+        self.comm.all_gather_into(&(n_owned as u64), &mut counts[..]);
+        let max = *counts.iter().max().expect("one rank at least") as f64;
+        let mean = counts.iter().sum::<u64>() as f64 / self.size as f64;
+        max / mean.max(1.0) - 1.0
+    }
+    fn rebalance(&mut self, p: &mut Particles) -> bool {
+        if self.size == 1 {
+            return false;
+        }
+        p.drop_halo();
+        let mine: Vec<f64> = p.pos[..p.n_owned].iter().map(|r| r.x).collect();
+        let cuts = Self::balanced_cuts(&self.gather_all(&mine), self.size);
+        if cuts.windows(2).any(|w| w[1] - w[0] < self.width) {
+            return false;
+        }
+        let fields = p.fields();
+        let mut per = vec![Vec::new(); self.size];
+        let mut keep = vec![false; p.n_owned];
+        for i in 0..p.n_owned {
+            let owner = cuts.partition_point(|&c| c <= p.pos[i].x);
+            if owner == self.rank {
+                keep[i] = true;
+            } else {
+                p.pack(i, &fields, &mut per[owner]);
+            }
+        }
+        p.retain_owned(&keep);
+        p.push_packed(&all_to_all_words(&self.comm, &per), &fields);
+        p.n_owned = p.len();
+        self.lo = if self.rank == 0 { f64::NEG_INFINITY } else { cuts[self.rank - 1] };
+        self.hi = if self.rank + 1 == self.size { f64::INFINITY } else { cuts[self.rank] };
+        true
+    }
+}
+
+impl MpiDomain {
+    /// Every rank's `words`, concatenated in rank order, on every rank.
+    fn gather_all(&self, words: &[f64]) -> Vec<f64> {
+        let mut counts = vec![0i32; self.size];
+        self.comm.all_gather_into(&(words.len() as i32), &mut counts[..]);
+        let displs: Vec<i32> = counts.iter().scan(0, |acc, &c| { let d = *acc; *acc += c; Some(d) }).collect();
+        let mut all = vec![0.0; counts.iter().sum::<i32>() as usize];
+        let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+        self.comm.all_gather_varcount_into(words, &mut part);
+        all
     }
 }

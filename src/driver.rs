@@ -70,6 +70,10 @@ pub struct Summary {
     pub halo_bytes_per_step: f64,
     /// Peak resident memory, summed over ranks (bytes; Linux VmHWM, 0 where unknown).
     pub peak_memory_bytes: u64,
+    /// Largest load imbalance at a load check, (max/mean - 1) of owned particles.
+    pub max_load_imbalance: f64,
+    /// Times the strips were re-cut.
+    pub rebalances: u64,
     /// Window averages of Nu and kinetic energy.
     pub history: Vec<crate::solver::WindowAverage>,
     /// The restart file this run continued from, if any.
@@ -241,6 +245,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         stage_seconds,
         halo_bytes_per_step: 8.0 * halo_words as f64 / solver.step.max(1) as f64,
         peak_memory_bytes: solver.domain.sum_count(peak_resident_bytes()),
+        max_load_imbalance: solver.max_imbalance,
+        rebalances: solver.rebalances,
         history: solver.windows.clone(),
         restarted_from,
         stopped_by,

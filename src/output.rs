@@ -11,7 +11,6 @@ use anyhow::{ensure, Context, Result};
 use hdf5::types::VarLenUnicode;
 use hdf5_sys::{h5, h5d, h5p, h5s, h5t};
 use mpi::collective::{CommunicatorCollectives, SystemOperation};
-use mpi::datatype::{Partition, PartitionMut};
 use mpi::topology::{Communicator, SimpleCommunicator};
 use mpi::traits::AsRaw;
 use std::fmt::Write as _;
@@ -107,26 +106,7 @@ impl SnapshotWriter {
             let owner = starts.partition_point(|&s| s <= p.gid[i]) - 1;
             p.pack(i, &fields, &mut per[owner]);
         }
-        let send_counts: Vec<i32> = per.iter().map(|v| v.len() as i32).collect();
-        let mut recv_counts = vec![0i32; size as usize];
-        comm.all_to_all_into(&send_counts[..], &mut recv_counts[..]);
-        let displ = |c: &[i32]| -> Vec<i32> {
-            c.iter().scan(0, |a, &x| {
-                let d = *a;
-                *a += x;
-                Some(d)
-            })
-            .collect()
-        };
-        let send: Vec<f64> = per.concat();
-        let mut recv = vec![0.0f64; recv_counts.iter().sum::<i32>() as usize];
-        {
-            let sd = displ(&send_counts);
-            let rd = displ(&recv_counts);
-            let s = Partition::new(&send[..], &send_counts[..], &sd[..]);
-            let mut r = PartitionMut::new(&mut recv[..], &recv_counts[..], &rd[..]);
-            comm.all_to_all_varcount_into(&s, &mut r);
-        }
+        let recv = crate::domain::all_to_all_words(comm, &per);
         let start = block_start(rank);
         let n = (block_start(rank + 1) - start) as usize;
         let mut sorted = vec![0.0; n * w];

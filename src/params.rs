@@ -135,6 +135,8 @@ pub struct Params {
     pub checkpoint_steps: u64,
     /// Checkpoints kept.
     pub keep_checkpoints: usize,
+    /// Steps between load checks (0: never re-cut the strips).
+    pub rebalance_steps: u64,
     /// Artificial viscosity coefficient alpha (0: off).
     pub artificial_viscosity: f64,
     /// Heat transport on.
@@ -694,6 +696,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         min_time_step,
         checkpoint_steps: run.checkpoint_steps,
         keep_checkpoints: run.keep_checkpoints as usize,
+        rebalance_steps: run.rebalance_steps,
     })
 }
 

@@ -97,4 +97,11 @@ impl<D: Domain> Domain for PeriodicY<D> {
     fn halo_words(&self) -> u64 {
         self.inner.halo_words()
     }
+    fn imbalance(&self, n_owned: usize) -> f64 {
+        self.inner.imbalance(n_owned)
+    }
+    fn rebalance(&mut self, p: &mut Particles) -> bool {
+        self.src.clear();
+        self.inner.rebalance(p)
+    }
 }

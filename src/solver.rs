@@ -82,7 +82,15 @@ pub struct Solver<D: Domain> {
     pub t_neighbours: Duration,
     /// Time in the kicks and drift.
     pub t_integrate: Duration,
+    /// Largest load imbalance seen at a load check of this run segment ((max/mean) - 1 of the
+    /// owned particles), before any re-cut.
+    pub max_imbalance: f64,
+    /// Times the strips were re-cut in this run segment.
+    pub rebalances: u64,
 }
+
+/// Re-cut the strips when the fullest rank holds more than this fraction above the mean.
+pub const REBALANCE_ABOVE: f64 = 0.02;
 
 impl<D: Domain> Solver<D> {
     /// Set up from this rank's particles, computing the initial rates and time step.
@@ -120,6 +128,8 @@ impl<D: Domain> Solver<D> {
             t_exchange: Duration::ZERO,
             t_neighbours: Duration::ZERO,
             t_integrate: Duration::ZERO,
+            max_imbalance: 0.0,
+            rebalances: 0,
         }
     }
 
@@ -244,6 +254,16 @@ impl<D: Domain> Solver<D> {
             self.guard(self.step, guards::escaped(&self.p, &self.prm))?;
         }
         self.t_integrate += t.elapsed();
+        let k = self.prm.rebalance_steps;
+        if self.prm.flow && k > 0 && self.step % k == 0 {
+            let t = Instant::now();
+            let imbalance = self.domain.imbalance(self.p.n_owned);
+            self.max_imbalance = self.max_imbalance.max(imbalance);
+            if imbalance > REBALANCE_ABOVE && self.domain.rebalance(&mut self.p) {
+                self.rebalances += 1;
+            }
+            self.t_exchange += t.elapsed();
+        }
         self.compute_rates()?;
         let t = Instant::now();
         self.kick(0.5 * dt);

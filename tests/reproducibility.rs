@@ -56,13 +56,16 @@ fn the_cavity_is_bitwise_identical_on_one_to_four_ranks() {
 }
 
 /// The lid-driven cavity (a moving wall, migration through the strips) and the
-/// thermal-expansion cavity (gravity on the equation of state, hydrostatic split) on 1, 3 and
-/// 4 ranks, and a repeated run at the same rank count.
+/// thermal-expansion cavity (gravity on the equation of state, hydrostatic split; on 4 ranks
+/// its strips are re-cut for load balance during the run) on 1 to 4 ranks, and a repeated run
+/// at the same rank count.
 #[test]
 fn other_scenes_and_repeated_runs_are_bitwise_identical() {
     let lid = on_ranks("lid", "lid_driven_re100.toml", &["resolution.nx=30"], 1500, &[1, 3, 4, 3]);
     assert_identical(&lid, "lid-driven cavity");
     assert!(crossings(&lid[0], 0.5) > 10, "too few particles crossed x = 0.5");
-    let te = on_ranks("te", "cavity_ra1e5_thermal_expansion.toml", &["resolution.nx=24"], 1000, &[1, 2, 4]);
+    let te = on_ranks("te", "cavity_ra1e5_thermal_expansion.toml", &["resolution.nx=24", "run.rebalance_steps=50"], 1000, &[1, 2, 4]);
     assert_identical(&te, "thermal-expansion cavity");
+    let four = summary(&te[2]);
+    assert!(four["rebalances"].as_u64().unwrap() > 0, "the strips were never re-cut: {}", four["max_load_imbalance"]);
 }
