@@ -6,6 +6,10 @@ heat in through the hot wall must equal the heat out through the cold one within
     python3 scripts/hard_cases.py [--ranks 2] [--out docs/hard_cases] [--runs out/hard]
                                   [--quick] [--force] [--bin PATH] [--cases TEXT...]
 
+Every case with heat also reports its energy budget since step 0 (the fluid's thermal energy gain
+against the heat through the walls, relative to that heat), which must close to round-off whether
+or not the run is steady. The tank reports its largest fluid speed in sqrt(g H) and the largest
+displacement of a particle from where it started, in spacings.
 Writes OUT/hard_cases.md and OUT/hard_cases.csv from the runs' summary.json files. --quick
 runs 200 steps of each (a smoke test of the script; nothing reaches steady state). --cases runs
 only the cases whose file name contains one of the texts (to run cases side by side; a later
@@ -59,8 +63,27 @@ def main():
                     "Nu_hot": round(s["nu_hot"], 4), "Nu_cold": round(s["nu_cold"], 4),
                     "heat_balance_%": "" if balance is None else round(100 * balance, 3),
                     "u_max": round(s["u_max"], 4), "v_max": round(s["v_max"], 4)})
+        if s.get("energy_budget"):
+            row["energy_budget_residual"] = f"{s['energy_budget']['relative_residual']:.1e}"
+        if not thermal:
+            row.update(at_rest(out))
         rows.append(row)
     write_table(rows, a.out, "hard_cases")
+
+
+def at_rest(out):
+    """Largest fluid speed over sqrt(g H) and largest displacement from the start (spacings),
+    first to last snapshot of a scene meant to stay at rest."""
+    import h5py, numpy as np, tomllib
+    snaps = sorted(pathlib.Path(out).glob("snap_*.h5"))
+    with h5py.File(snaps[0], "r") as f0, h5py.File(snaps[-1], "r") as f1:
+        case = tomllib.loads(f1.attrs["case"])
+        fluid = f1["kind"][:] == 0
+        speed = np.linalg.norm(f1["velocity"][:][fluid], axis=1).max()
+        moved = np.linalg.norm(f1["position"][:][fluid] - f0["position"][:][fluid], axis=1).max()
+    g, height = case["flow"]["gravity"], case["geometry"]["height"]
+    dx = case["geometry"]["width"] / case["resolution"]["nx"]
+    return {"speed_sqrt_gH": f"{speed / (g * height) ** 0.5:.2e}", "displacement_dx": round(moved / dx, 4)}
 
 
 if __name__ == "__main__":

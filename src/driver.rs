@@ -74,6 +74,9 @@ pub struct Summary {
     pub max_load_imbalance: f64,
     /// Times the strips were re-cut.
     pub rebalances: u64,
+    /// With heat: heat through the walls against the fluid's energy gain since step 0 (carried
+    /// across restarts).
+    pub energy_budget: Option<crate::solver::EnergyBudget>,
     /// Window averages of Nu and kinetic energy.
     pub history: Vec<crate::solver::WindowAverage>,
     /// The restart file this run continued from, if any.
@@ -247,6 +250,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         peak_memory_bytes: solver.domain.sum_count(peak_resident_bytes()),
         max_load_imbalance: solver.max_imbalance,
         rebalances: solver.rebalances,
+        energy_budget: solver.energy_budget(),
         history: solver.windows.clone(),
         restarted_from,
         stopped_by,

@@ -28,8 +28,9 @@ pub struct WindowAverage {
 }
 
 /// What a restart needs besides the particles, the same on every rank: the clock, the next
-/// step's size, and the steady-state test's open window as exact global sums (as decimal
-/// integers: JSON numbers cannot hold them), so the run continues bitwise on any rank count.
+/// step's size, the steady-state test's open window and the energy budget as exact global
+/// sums (as decimal integers: JSON numbers cannot hold them), so the run continues bitwise on
+/// any rank count.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SolverState {
     /// Simulated time (s).
@@ -42,10 +43,27 @@ pub struct SolverState {
     pub v_max: f64,
     /// Start of the open window (s).
     pub window_start: f64,
-    /// Raw exact sums of the open window: wall heat per group, then kinetic energy.
-    pub window_sums: Vec<String>,
+    /// Raw exact sums, per wall group where so marked: the open window's wall heat (per group)
+    /// and kinetic energy, the heat through each wall since the start, and the last
+    /// evaluation's heat flow through each wall.
+    pub sums: Vec<String>,
+    /// Thermal energy of the fluid at the start (J per unit depth).
+    pub thermal_energy_start: f64,
     /// Completed windows.
     pub windows: Vec<WindowAverage>,
+}
+
+/// The energy budget of a run with heat: what came in through the walls against what the
+/// fluid gained.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EnergyBudget {
+    /// Heat into the fluid through each wall group since the start (J per unit depth),
+    /// integrated with the kicks' trapezoid rule.
+    pub heat_through_walls: Vec<f64>,
+    /// Change of the fluid's thermal energy sum m U (J per unit depth).
+    pub thermal_energy_change: f64,
+    /// (change - heat in) / (sum of the heat through the walls taken positive).
+    pub relative_residual: f64,
 }
 
 /// The simulation state on one rank.
@@ -76,6 +94,10 @@ pub struct Solver<D: Domain> {
     window_start: f64,
     /// Completed windows.
     pub windows: Vec<WindowAverage>,
+    /// Heat through each wall group since the start (trapezoid over the steps), this rank.
+    heat_through: Vec<ExactSum>,
+    /// Global thermal energy of the fluid at the start.
+    thermal_energy_start: f64,
     /// Time in halo exchange, neighbour search and integration.
     pub t_exchange: Duration,
     /// Time in neighbour search.
@@ -99,6 +121,7 @@ impl<D: Domain> Solver<D> {
         let mut s = Self::blank(prm, p, domain);
         s.compute_rates()?;
         (s.dt, s.v_max) = s.time_step()?;
+        s.thermal_energy_start = s.thermal_energy();
         Ok(s)
     }
 
@@ -125,6 +148,8 @@ impl<D: Domain> Solver<D> {
             v_max: 0.0,
             window_start: 0.0,
             windows: Vec::new(),
+            heat_through: vec![ExactSum::new(heat_scale); groups],
+            thermal_energy_start: 0.0,
             t_exchange: Duration::ZERO,
             t_neighbours: Duration::ZERO,
             t_integrate: Duration::ZERO,
@@ -139,25 +164,37 @@ impl<D: Domain> Solver<D> {
     pub fn resume(prm: Params, p: Particles, domain: D, state: &SolverState) -> anyhow::Result<Self> {
         let domain = PeriodicY::new(domain, prm.periodic_y.then_some(prm.height), prm.support);
         let mut s = Self::blank(prm, p, domain);
-        let groups = s.window_heat.len();
-        anyhow::ensure!(state.window_sums.len() == groups + 1, "the restart holds {} window sums, this case needs {}", state.window_sums.len(), groups + 1);
-        for (k, raw) in state.window_sums.iter().enumerate() {
-            let raw: i128 = raw.parse().map_err(|e| anyhow::anyhow!("window sum {raw:?}: {e}"))?;
-            let sum = if k < groups { &mut s.window_heat[k] } else { &mut s.window_ke };
-            if s.domain.rank() == 0 {
+        let rank0 = s.domain.rank() == 0;
+        let mut sums = s.sums_mut();
+        anyhow::ensure!(state.sums.len() == sums.len(), "the restart holds {} sums, this case needs {}", state.sums.len(), sums.len());
+        for (sum, raw) in sums.iter_mut().zip(&state.sums) {
+            let raw: i128 = raw.parse().map_err(|e| anyhow::anyhow!("sum {raw:?}: {e}"))?;
+            if rank0 {
                 sum.add_raw(raw);
             }
         }
+        s.thermal_energy_start = state.thermal_energy_start;
         (s.time, s.step, s.dt, s.v_max) = (state.time, state.step, state.dt, state.v_max);
         s.window_start = state.window_start;
         s.windows = state.windows.clone();
         Ok(s)
     }
 
-    /// The state a restart needs (collective: the window sums are reduced over all ranks).
+    /// The accumulators a restart carries, in `SolverState::sums` order.
+    fn sums_mut(&mut self) -> Vec<&mut ExactSum> {
+        let mut v: Vec<&mut ExactSum> = self.window_heat.iter_mut().collect();
+        v.push(&mut self.window_ke);
+        v.extend(self.heat_through.iter_mut());
+        v.extend(self.report.wall_heat.iter_mut());
+        v
+    }
+
+    /// The state a restart needs (collective: the sums are reduced over all ranks).
     pub fn state(&self) -> SolverState {
         let mut sums: Vec<ExactSum> = self.window_heat.clone();
         sums.push(self.window_ke);
+        sums.extend(self.heat_through.iter().copied());
+        sums.extend(self.report.wall_heat.iter().copied());
         self.domain.sum_exact(&mut sums);
         SolverState {
             time: self.time,
@@ -165,9 +202,37 @@ impl<D: Domain> Solver<D> {
             dt: self.dt,
             v_max: self.v_max,
             window_start: self.window_start,
-            window_sums: sums.iter().map(|s| s.raw().to_string()).collect(),
+            sums: sums.iter().map(|s| s.raw().to_string()).collect(),
+            thermal_energy_start: self.thermal_energy_start,
             windows: self.windows.clone(),
         }
+    }
+
+    /// Global thermal energy of the fluid, sum m U (collective; 0 without heat).
+    fn thermal_energy(&self) -> f64 {
+        let Some(u) = &self.p.energy else { return 0.0 };
+        let p = &self.p;
+        let mut e = [ExactSum::new((self.prm.mass * self.prm.cp * self.prm.t_init.abs().max(self.prm.delta_t)).max(1e-300))];
+        (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).for_each(|i| e[0].add(self.prm.mass * u[i]));
+        self.domain.sum_exact(&mut e);
+        e[0].value()
+    }
+
+    /// The energy budget since the start of this run (collective).
+    pub fn energy_budget(&self) -> Option<EnergyBudget> {
+        if !self.prm.thermal {
+            return None;
+        }
+        let mut heat = self.heat_through.clone();
+        self.domain.sum_exact(&mut heat);
+        let heat: Vec<f64> = heat.iter().map(|s| s.value()).collect();
+        let change = self.thermal_energy() - self.thermal_energy_start;
+        let through: f64 = heat.iter().map(|q| q.abs()).sum();
+        Some(EnergyBudget {
+            relative_residual: (change - heat.iter().sum::<f64>()) / through.max(1e-300),
+            heat_through_walls: heat,
+            thermal_energy_change: change,
+        })
     }
 
     /// Exchange, neighbour search and every stage: accelerations and heating at the current
@@ -254,6 +319,7 @@ impl<D: Domain> Solver<D> {
             self.guard(self.step, guards::escaped(&self.p, &self.prm))?;
         }
         self.t_integrate += t.elapsed();
+        let heat_before: Vec<f64> = self.report.wall_heat.iter().map(|s| s.value()).collect();
         let k = self.prm.rebalance_steps;
         if self.prm.flow && k > 0 && self.step % k == 0 {
             let t = Instant::now();
@@ -270,6 +336,9 @@ impl<D: Domain> Solver<D> {
         self.t_integrate += t.elapsed();
         self.time += dt;
         self.step += 1;
+        for ((total, before), now) in self.heat_through.iter_mut().zip(&heat_before).zip(&self.report.wall_heat) {
+            total.add(0.5 * dt * (before + now.value()));
+        }
         self.accumulate(dt);
         self.guard(self.step, guards::unphysical(&self.p, &self.prm))?;
         (self.dt, self.v_max) = self.time_step()?;

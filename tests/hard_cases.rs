@@ -1,8 +1,9 @@
 //! Hard cases at reduced length: each must keep every guard (finite fields, particles inside
 //! the fluid box, number density within bounds, time step above its floor; see `guards`),
-//! conserve mass exactly and keep the kinetic energy below that of the whole fluid moving at
-//! the free-fall speed sqrt(g beta dT L). `scripts/hard_cases.py` runs them at full length and
-//! checks the heat balance at steady state.
+//! conserve mass exactly, close the energy budget to round-off (the fluid's thermal energy gain
+//! equals the heat through the walls) and keep the kinetic energy below that of the whole fluid
+//! moving at the free-fall speed sqrt(g beta dT L). `scripts/hard_cases.py` runs them at full
+//! length and checks the heat balance at steady state.
 
 use thermosph::case;
 use thermosph::domain::SerialDomain;
@@ -29,6 +30,9 @@ fn hold(case: &str, overrides: &[&str], steps: u64) -> f64 {
         worst = worst.max(ke / bound);
     }
     assert_eq!(fluid(&s), n_fluid, "{case}: fluid particles lost");
+    if let Some(b) = s.energy_budget() {
+        assert!(b.relative_residual.abs() < 1e-12, "{case}: energy budget off by {:e} of the heat through the walls", b.relative_residual);
+    }
     println!("{case}: {steps} steps to t = {:.4e} s, largest kinetic energy {worst:.3e} of the bound", s.time);
     assert!(worst < 1.0, "{case}: kinetic energy {worst} of the free-fall bound");
     worst

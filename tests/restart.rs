@@ -56,7 +56,7 @@ fn a_restart_continues_bitwise_on_any_rank_count() {
     let single = tmp("single");
     run_cavity(1, &single, 800, Some(checkpoint(&head, 200).to_str().unwrap()));
     assert!(differing_datasets(&last_snapshot(&full), &last_snapshot(&single)).is_empty(), "restart on 1 rank differs");
-    for key in ["steps", "time", "history"] {
+    for key in ["steps", "time", "history", "energy_budget"] {
         assert_eq!(summary(&full)[key], summary(&single)[key], "{key}");
     }
 }
