@@ -5,8 +5,9 @@
 //!
 //! A file is checked before it is used: its format and version, the case it was written by
 //! (every key outside `[run]` must agree), the fields the case needs, and a checksum of the data
-//! (the wrapping sum over particles of FNV-1a over the record's 64-bit words, so every rank can
-//! add its block and the order of ranks does not matter).
+//! (the wrapping sum over particles of a hash of the particle's record, each 64-bit word mixed
+//! in with the splitmix64 finaliser, so every rank can add its block and the order of ranks does
+//! not matter).
 
 use crate::particles::Particles;
 use crate::solver::SolverState;
@@ -39,15 +40,19 @@ pub struct Restart {
     pub state: RunState,
 }
 
+/// The splitmix64 finaliser (Steele, Lea & Flood 2014): a bijective 64-bit mix in which every
+/// input bit affects every output bit.
+fn mix(mut x: u64) -> u64 {
+    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    x ^ (x >> 31)
+}
+
 /// Checksum contribution of records `width` words wide.
 pub fn checksum(records: &[f64], width: usize) -> u64 {
     records
         .chunks_exact(width)
-        .map(|rec| {
-            rec.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| {
-                w.to_bits().to_le_bytes().iter().fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
-            })
-        })
+        .map(|rec| rec.iter().fold(0x9e37_79b9_7f4a_7c15u64, |h, w| mix(h ^ w.to_bits())))
         .fold(0u64, u64::wrapping_add)
 }
 

@@ -31,6 +31,7 @@ fn hold(case: &str, overrides: &[&str], steps: u64) -> f64 {
     }
     assert_eq!(fluid(&s), n_fluid, "{case}: fluid particles lost");
     if let Some(b) = s.energy_budget() {
+        println!("{case}: energy budget {b:?}");
         assert!(b.relative_residual.abs() < 1e-12, "{case}: energy budget off by {:e} of the heat through the walls", b.relative_residual);
     }
     println!("{case}: {steps} steps to t = {:.4e} s, largest kinetic energy {worst:.3e} of the bound", s.time);
