@@ -92,19 +92,26 @@ fn main() {
                     // all have done so before the job ends.
                     Some(stop) => {
                         if stop.cause.is_some() {
-                            eprintln!("thermosph: rank {rank}: stopped: {e:#}");
+                            say(&format!("thermosph: rank {rank}: stopped: {e:#}"));
                         }
                         world.barrier();
                         world.abort(3);
                     }
                     None => {
-                        eprintln!("thermosph: rank {rank}: error: {e:#}");
+                        say(&format!("thermosph: rank {rank}: error: {e:#}"));
                         world.abort(1);
                     }
                 },
             }
         }
     }
+}
+
+/// One line to stderr in a single write, so that mpirun does not interleave it with another
+/// rank's line.
+fn say(line: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().write_all(format!("{line}\n").as_bytes());
 }
 
 /// A panic on one rank ends the whole job at once (TOOLCHAIN.md pitfall 2).

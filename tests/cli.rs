@@ -204,8 +204,10 @@ fn a_run_that_blows_up_stops_with_the_cause_and_a_final_snapshot() {
     let line = err.lines().find(|l| l.contains("stopped:")).unwrap_or_else(|| panic!("{err}"));
     let causes = ["left the domain", "entered the", "number density", "non-finite"];
     assert!(line.contains("fluid particle") && causes.iter().any(|c| line.contains(c)), "{line}");
-    let step: u64 = line.split("after step ").nth(1).unwrap().split(':').next().unwrap().parse().unwrap();
-    let snap = line.split("final snapshot ").nth(1).unwrap().split(": after step").next().unwrap();
+    let digits = |t: &str| -> u64 { t.chars().take_while(|c| c.is_ascii_digit()).collect::<String>().parse().unwrap() };
+    let step = digits(line.split("after step ").nth(1).unwrap());
+    let path = line.split("final snapshot ").nth(1).unwrap();
+    let snap = &path[..path.find(".h5").unwrap() + 3];
     let f = hdf5::File::open(snap).unwrap();
     assert_eq!(f.attr("step").unwrap().read_scalar::<u64>().unwrap(), step);
     assert!(step > 100, "stopped at step {step}");
