@@ -48,9 +48,9 @@ def final_snapshot(out):
 
 
 def write_table(rows, outdir, stem):
-    """Write `rows` (dicts; the columns of the longest) as OUTDIR/STEM.csv and a markdown table
-    OUTDIR/STEM.md, print the markdown and return it."""
-    fields = max((list(r) for r in rows), key=len)
+    """Write `rows` (dicts; every key of any row is a column, in order of first appearance) as
+    OUTDIR/STEM.csv and a markdown table OUTDIR/STEM.md, print the markdown and return it."""
+    fields = list(dict.fromkeys(k for r in rows for k in r))
     outdir = pathlib.Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     with open(outdir / f"{stem}.csv", "w", newline="") as f:
