@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole test suite from a fresh machine: install, build, cargo test (release).
+# The whole test suite from a fresh machine: install, build, cargo test (release), then Slurm for real.
 set -euo pipefail
 source "$(dirname "$0")/setup.sh"
 cargo test --release
