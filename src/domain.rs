@@ -42,6 +42,18 @@ pub trait Domain {
     fn rebalance(&mut self, p: &mut Particles) -> bool;
 }
 
+/// Where each rank's block starts in a buffer of blocks of `counts` words, in rank order.
+fn displacements(counts: &[i32]) -> Vec<i32> {
+    counts
+        .iter()
+        .scan(0, |start, &c| {
+            let d = *start;
+            *start += c;
+            Some(d)
+        })
+        .collect()
+}
+
 /// Send `per_rank[r]` to rank r, all ranks at once; returns what this rank received, in rank
 /// order (collective).
 pub fn all_to_all_words(comm: &SimpleCommunicator, per_rank: &[Vec<f64>]) -> Vec<f64> {
@@ -50,15 +62,6 @@ pub fn all_to_all_words(comm: &SimpleCommunicator, per_rank: &[Vec<f64>]) -> Vec
     let send_counts: Vec<i32> = per_rank.iter().map(|v| v.len() as i32).collect();
     let mut recv_counts = vec![0i32; size];
     comm.all_to_all_into(&send_counts[..], &mut recv_counts[..]);
-    let displacements = |c: &[i32]| -> Vec<i32> {
-        c.iter()
-            .scan(0, |a, &x| {
-                let d = *a;
-                *a += x;
-                Some(d)
-            })
-            .collect()
-    };
     let send: Vec<f64> = per_rank.concat();
     let mut recv = vec![0.0f64; recv_counts.iter().sum::<i32>() as usize];
     let (sd, rd) = (displacements(&send_counts), displacements(&recv_counts));
@@ -377,7 +380,7 @@ impl MpiDomain {
     fn gather_all(&self, words: &[f64]) -> Vec<f64> {
         let mut counts = vec![0i32; self.size];
         self.comm.all_gather_into(&(words.len() as i32), &mut counts[..]);
-        let displs: Vec<i32> = counts.iter().scan(0, |acc, &c| { let d = *acc; *acc += c; Some(d) }).collect();
+        let displs = displacements(&counts);
         let mut all = vec![0.0; counts.iter().sum::<i32>() as usize];
         let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
         self.comm.all_gather_varcount_into(words, &mut part);

@@ -81,10 +81,10 @@ pub fn read(path: &Path, case_text: &str, template: &Particles) -> Result<Restar
     let n = template.len();
     let width = template.width(&fields);
     let mut records = vec![0.0f64; n * width];
+    let expected: Vec<&str> = fields.iter().map(|f| f.name()).collect();
     let mut offset = 0;
     for &field in &fields {
         let name = field.name();
-        let expected: Vec<&str> = fields.iter().map(|f| f.name()).collect();
         let ds = f.dataset(name).map_err(|_| anyhow::anyhow!("{}: no dataset `{name}`; this case needs {expected:?}", path.display()))?;
         let w = template.column(field).expect("listed field").width();
         let words: Vec<f64> = match field {
