@@ -28,7 +28,7 @@ pub struct Summary {
     pub steps: u64,
     /// Simulated time (s).
     pub time: f64,
-    /// Wall time of the time loop (s).
+    /// Wall time of the run (s), over every invocation of a restarted run.
     pub wall_seconds: f64,
     /// MPI ranks.
     pub ranks: usize,
@@ -56,7 +56,7 @@ pub struct Summary {
     pub x_v_max: f64,
     /// The unit of u_max and v_max in m/s (a/L with heat, the velocity scale without).
     pub velocity_unit: f64,
-    /// Fluid particles x steps / wall seconds.
+    /// Fluid particles x steps of this invocation / wall seconds of its time loop.
     pub particle_updates_per_second: f64,
     /// de Vahl Davis's values for this Ra, if tabulated.
     pub reference: Option<Reference>,
@@ -135,13 +135,13 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let (mut solver, mut writer, mut next_output) = match state {
         None => {
             let solver = Solver::new(prm.clone(), mine, domain)?;
-            let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, Vec::new());
+            let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, Vec::new(), 0.0);
             writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), prm.output_interval)?;
             (solver, writer, prm.output_interval)
         }
         Some(state) => {
             let solver = Solver::resume(prm.clone(), mine, domain, &state.solver)?;
-            let writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, state.snapshots);
+            let writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, state.snapshots, state.wall_seconds);
             if rank == 0 {
                 eprintln!("thermosph: continuing from {} at step {}", restarted_from.as_ref().expect("restarted").display(), solver.step);
             }
@@ -150,7 +150,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     };
     let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
     let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
-    let start = Instant::now();
+    let (start, first_step) = (Instant::now(), solver.step);
     let mut steady = solver.is_steady();
     let mut stopped_by = None;
     while solver.time < prm.end_time && solver.step < max_steps && !(steady && prm.stop_at_steady) {
@@ -179,7 +179,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         let nu = solver.windows.last().map(|w| 0.5 * (w.nu_hot + w.nu_cold));
         progress.update(solver.step, solver.time, solver.dt, nu);
     }
-    let wall_seconds = start.elapsed().as_secs_f64();
+    let loop_seconds = start.elapsed().as_secs_f64();
     progress.finish();
     // The final snapshot, itself a restart point (to run on past the end); a stopped run has
     // just written its checkpoint.
@@ -228,7 +228,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         title: prm.title.clone(),
         steps: solver.step,
         time: solver.time,
-        wall_seconds,
+        wall_seconds: writer.wall_seconds(solver.domain.inner.comm()),
         ranks: size,
         particles: total,
         fluid_particles: fluid,
@@ -242,7 +242,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         v_max: maxima.v_max * unit_v,
         x_v_max: maxima.x_v_max / prm.length,
         velocity_unit: 1.0 / unit_v,
-        particle_updates_per_second: fluid as f64 * solver.step as f64 / wall_seconds.max(1e-9),
+        particle_updates_per_second: fluid as f64 * (solver.step - first_step) as f64 / loop_seconds.max(1e-9),
         reference: reference_for(prm.rayleigh, prm.prandtl),
         lid_driven,
         stage_seconds,

@@ -23,6 +23,8 @@ pub struct Neighbours {
     cell_start: Vec<usize>,
     fill: Vec<usize>,
     sorted: Vec<u32>,
+    /// Scratch: squared distance of every pair.
+    d2: Vec<f64>,
 }
 
 impl Neighbours {
@@ -112,6 +114,7 @@ impl Neighbours {
 
         let rows = stencil_rows();
         let r2 = radius * radius;
+        let mut d2s = std::mem::take(&mut self.d2);
         self.start.push(0);
         for i in 0..n_owned {
             let ci = self.cells[i];
@@ -129,15 +132,21 @@ impl Neighbours {
                 for &j in &self.sorted[range] {
                     let d2 = (xi - pos[j as usize]).norm_squared();
                     if d2 < r2 {
-                        let (wk, fk) = kernel.w_and_f(d2.sqrt());
                         self.list.push(j);
-                        self.w.push(wk);
-                        self.f.push(fk);
+                        d2s.push(d2);
                     }
                 }
             }
             self.start.push(self.list.len());
         }
+        // Kernel values of every pair in one pass without branches, which the compiler vectorises.
+        self.w.resize(d2s.len(), 0.0);
+        self.f.resize(d2s.len(), 0.0);
+        for ((w, f), &d2) in self.w.iter_mut().zip(self.f.iter_mut()).zip(&d2s) {
+            (*w, *f) = kernel.w_and_f(d2.sqrt());
+        }
+        d2s.clear();
+        self.d2 = d2s;
     }
 }
 

@@ -15,6 +15,7 @@ use mpi::topology::{Communicator, SimpleCommunicator};
 use mpi::traits::AsRaw;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 /// Writes `snap_NNNNNN.h5` files and `snapshots.xmf` into one folder, and rotating
 /// `checkpoint_SSSSSSSSSS.h5` files (named by step). Both hold every field present and the run
@@ -25,15 +26,27 @@ pub struct SnapshotWriter {
     case_text: String,
     written: Vec<(String, u64, f64)>,
     fields: Vec<(Field, usize)>,
+    /// Wall time of the invocations before this one (s), and the start of this one.
+    wall_before: f64,
+    clock: Instant,
 }
 
 impl SnapshotWriter {
     /// A writer for `total` particles with the fields of `p`; `case_text` goes into every file
-    /// as an attribute; `written` lists the snapshots already written (by the run a restart
-    /// continues).
-    pub fn new(dir: &Path, total: u64, case_text: String, p: &Particles, written: Vec<(String, u64, f64)>) -> Self {
+    /// as an attribute; `written` lists the snapshots already written and `wall_before` the wall
+    /// time spent (by the run a restart continues).
+    pub fn new(dir: &Path, total: u64, case_text: String, p: &Particles, written: Vec<(String, u64, f64)>, wall_before: f64) -> Self {
         let fields = p.fields().into_iter().filter_map(|f| p.column(f).map(|c| (f, c.width()))).collect();
-        Self { dir: dir.to_path_buf(), total, case_text, written, fields }
+        Self { dir: dir.to_path_buf(), total, case_text, written, fields, wall_before, clock: Instant::now() }
+    }
+
+    /// Wall time of the run so far, over every invocation (s; the slowest rank's, the same on
+    /// every rank). Collective.
+    pub fn wall_seconds(&self, comm: &SimpleCommunicator) -> f64 {
+        let mine = self.wall_before + self.clock.elapsed().as_secs_f64();
+        let mut slowest = 0.0;
+        comm.all_reduce_into(&mine, &mut slowest, SystemOperation::max());
+        slowest
     }
 
     /// Write the next snapshot collectively (every rank must call this); `next_output` is the
@@ -41,7 +54,7 @@ impl SnapshotWriter {
     pub fn snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64) -> Result<PathBuf> {
         let name = format!("snap_{:06}.h5", self.written.len());
         self.written.push((name.clone(), solver.step, solver.time));
-        let state = RunState { solver, next_output, snapshots: self.written.clone() };
+        let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm) };
         let path = self.write(comm, p, &name, &state)?;
         if comm.rank() == 0 {
             self.write_xdmf()?;
@@ -52,7 +65,7 @@ impl SnapshotWriter {
     /// Write a checkpoint collectively and delete all but the newest `keep` checkpoints.
     pub fn checkpoint(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64, keep: usize) -> Result<PathBuf> {
         let name = format!("checkpoint_{:010}.h5", solver.step);
-        let state = RunState { solver, next_output, snapshots: self.written.clone() };
+        let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm) };
         let path = self.write(comm, p, &name, &state)?;
         if comm.rank() == 0 {
             let mut old: Vec<PathBuf> = std::fs::read_dir(&self.dir)?

@@ -28,6 +28,10 @@ pub struct RunState {
     pub next_output: f64,
     /// Snapshots written so far: file name, step, time (s), for numbering and the XDMF index.
     pub snapshots: Vec<(String, u64, f64)>,
+    /// Wall time of the run up to this file, over every invocation of a restarted run (s; the
+    /// slowest rank's). Files written before it was recorded read as 0.
+    #[serde(default)]
+    pub wall_seconds: f64,
 }
 
 /// A restart file read and checked: every particle (all owned), and the state.
