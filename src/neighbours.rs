@@ -23,8 +23,6 @@ pub struct Neighbours {
     cell_start: Vec<usize>,
     fill: Vec<usize>,
     sorted: Vec<u32>,
-    /// Scratch: squared distance of every pair.
-    d2: Vec<f64>,
 }
 
 impl Neighbours {
@@ -114,7 +112,6 @@ impl Neighbours {
 
         let rows = stencil_rows();
         let r2 = radius * radius;
-        let mut d2s = std::mem::take(&mut self.d2);
         self.start.push(0);
         for i in 0..n_owned {
             let ci = self.cells[i];
@@ -133,20 +130,19 @@ impl Neighbours {
                     let d2 = (xi - pos[j as usize]).norm_squared();
                     if d2 < r2 {
                         self.list.push(j);
-                        d2s.push(d2);
+                        // W_ij replaces it below.
+                        self.w.push(d2);
                     }
                 }
             }
             self.start.push(self.list.len());
         }
-        // Kernel values of every pair in one pass without branches, which the compiler vectorises.
-        self.w.resize(d2s.len(), 0.0);
-        self.f.resize(d2s.len(), 0.0);
-        for ((w, f), &d2) in self.w.iter_mut().zip(self.f.iter_mut()).zip(&d2s) {
-            (*w, *f) = kernel.w_and_f(d2.sqrt());
+        // Kernel values of every pair from its squared distance, in one pass without branches,
+        // which the compiler vectorises.
+        self.f.resize(self.w.len(), 0.0);
+        for (w, f) in self.w.iter_mut().zip(self.f.iter_mut()) {
+            (*w, *f) = kernel.w_and_f(w.sqrt());
         }
-        d2s.clear();
-        self.d2 = d2s;
     }
 }
 
