@@ -238,17 +238,17 @@ pub struct QuinticSpline {
 }
 
 impl QuinticSpline {
-    /// The bracket of W and the bracket of dW/dq, in units of sigma/h^d.
+    /// The bracket of W and the bracket of dW/dq, in units of sigma/h^d. Each term is
+    /// (centre - q)_+^5, so a term past its centre adds zero; written without branches, so
+    /// loops over pairs vectorise.
     #[inline(always)]
     fn shape(q: f64) -> (f64, f64) {
         let (mut w, mut dw) = (0.0, 0.0);
         for (centre, weight) in [(3.0, 1.0), (2.0, -6.0), (1.0, 15.0)] {
-            let t: f64 = centre - q;
-            if t > 0.0 {
-                let t4 = t * t * t * t;
-                w += weight * t4 * t;
-                dw -= 5.0 * weight * t4;
-            }
+            let t: f64 = (centre - q).max(0.0);
+            let t4 = t * t * t * t;
+            w += weight * t4 * t;
+            dw -= 5.0 * weight * t4;
         }
         (w, dw)
     }
