@@ -5,7 +5,7 @@
 use crate::domain::Domain;
 use crate::exact_sum::ExactSum;
 use crate::guards::{self, GuardStop};
-use crate::math::Vector;
+use crate::math::{Vector, DIM};
 use crate::neighbours::Neighbours;
 use crate::params::Params;
 use crate::periodic::PeriodicY;
@@ -390,7 +390,13 @@ impl<D: Domain> Solver<D> {
         self.window_start = self.time;
     }
 
-    /// Nu = L/(H k dT) x heat flow through the hottest (in) and coldest (out) isothermal walls.
+    /// Nu = L/(H k_f dT) x heat flow through the hottest (in) and coldest (out) isothermal
+    /// walls, with k_f = k (m/dx^d)/rho0 the conductivity of the fluid as simulated. Its
+    /// diffusivity is exact (the Laplacian scale), but its heat capacity per volume is that of
+    /// its mass per lattice cell, m/dx^d = rho0/(n0 dx^d), and the lattice's kernel sum n0 dx^d
+    /// is not 1 (1.0105 for Wendland C2 at h = 1.3 dx, 1.00006 for the quintic spline at
+    /// h = dx). So Nu is the dimensionless wall gradient of de Vahl Davis, and exactly 1 for
+    /// pure conduction with any kernel.
     fn nusselt(&self, heat: &[f64]) -> (f64, f64) {
         let walls = &self.prm.walls;
         let iso: Vec<usize> = (0..walls.len()).filter(|&g| walls[g].temperature.is_some()).collect();
@@ -401,7 +407,8 @@ impl<D: Domain> Solver<D> {
         let hot = *iso.iter().max_by(|&&a, &&b| t(a).total_cmp(&t(b))).expect("two walls");
         let cold = *iso.iter().min_by(|&&a, &&b| t(a).total_cmp(&t(b))).expect("two walls");
         let span = |g: usize| if matches!(walls[g].side, "left" | "right") { self.prm.height } else { self.prm.width };
-        let scale = |g: usize| self.prm.length / (span(g) * self.prm.k * self.prm.delta_t);
+        let k_fluid = self.prm.k * self.prm.mass / (self.prm.dx.powi(DIM as i32) * self.prm.rho0);
+        let scale = |g: usize| self.prm.length / (span(g) * k_fluid * self.prm.delta_t);
         (heat[hot] * scale(hot), -heat[cold] * scale(cold))
     }
 

@@ -150,6 +150,25 @@ fn steady_conduction_between_isothermal_walls_is_linear() {
     assert!((w.nu_hot - 1.0).abs() < 0.02 && (w.nu_cold - 1.0).abs() < 0.02, "Nu {} / {}", w.nu_hot, w.nu_cold);
 }
 
+/// With exact zero-flux (mirrored) adiabatic walls, pure conduction carries exactly the
+/// conductive flux: Nu = 1, whatever the kernel's lattice sum n0 dx^2 (1.0105 for Wendland C2
+/// at h = 1.3 dx, which Nu once came out short by).
+#[test]
+fn conduction_nusselt_is_one_for_every_kernel() {
+    for (kernel, h_factor) in [("wendland_c2", 1.3), ("quintic_spline", 1.0), ("cubic_spline", 1.3)] {
+        let text = SLAB.replace("nx = 30", &format!("nx = 20\nkernel = \"{kernel}\"\nh_factor = {h_factor}"))
+            .replace("initial_temperature = 1.0", "initial_temperature = 1.0\nadiabatic_walls = \"mirror\"");
+        let prm = params(&text);
+        let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+        while s.time < s.prm.end_time && !s.is_steady() {
+            s.advance().unwrap();
+        }
+        assert!(s.is_steady(), "{kernel}: not steady by t = {}", s.time);
+        let w = s.windows.last().unwrap();
+        assert!((w.nu_hot - 1.0).abs() < 1e-4 && (w.nu_cold - 1.0).abs() < 1e-4, "{kernel}: Nu {} / {}", w.nu_hot, w.nu_cold);
+    }
+}
+
 /// A slab between a wall at 2 K and one at 1 K, adiabatic top and bottom, no flow.
 const SLAB: &str = r#"
     [geometry]
