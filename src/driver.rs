@@ -70,6 +70,10 @@ pub struct Summary {
     pub halo_bytes_per_step: f64,
     /// Peak resident memory, summed over ranks (bytes; Linux VmHWM, 0 where unknown).
     pub peak_memory_bytes: u64,
+    /// Share of the machine's CPU time that the hypervisor took (steal) during the time loop,
+    /// on rank 0's node (Linux /proc/stat; null where unknown or the loop took less than a
+    /// clock tick). Timings with a large share are not those of an idle machine.
+    pub cpu_steal_fraction: Option<f64>,
     /// Largest load imbalance at a load check, (max/mean - 1) of owned particles.
     pub max_load_imbalance: f64,
     /// Times the strips were re-cut.
@@ -150,7 +154,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     };
     let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
     let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
-    let (start, first_step) = (Instant::now(), solver.step);
+    let (start, first_step, ticks_start) = (Instant::now(), solver.step, machine_cpu_ticks());
     let mut steady = solver.is_steady();
     let mut stopped_by = None;
     while solver.time < prm.end_time && solver.step < max_steps && !(steady && prm.stop_at_steady) {
@@ -180,6 +184,10 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         progress.update(solver.step, solver.time, solver.dt, nu);
     }
     let loop_seconds = start.elapsed().as_secs_f64();
+    let cpu_steal_fraction = match (ticks_start, machine_cpu_ticks()) {
+        (Some((s0, t0)), Some((s1, t1))) if t1 > t0 => Some((s1 - s0) as f64 / (t1 - t0) as f64),
+        _ => None,
+    };
     progress.finish();
     // The final snapshot, itself a restart point (to run on past the end); a stopped run has
     // just written its checkpoint.
@@ -248,6 +256,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         stage_seconds,
         halo_bytes_per_step: 8.0 * halo_words as f64 / solver.step.max(1) as f64,
         peak_memory_bytes: solver.domain.sum_count(peak_resident_bytes()),
+        cpu_steal_fraction,
         max_load_imbalance: solver.max_imbalance,
         rebalances: solver.rebalances,
         energy_budget: solver.energy_budget(),
@@ -288,6 +297,14 @@ fn peak_resident_bytes() -> u64 {
         .find_map(|l| l.strip_prefix("VmHWM:"))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
         .map_or(0, |kb| kb * 1024)
+}
+
+/// The machine's cumulative CPU time from the first line of /proc/stat, in clock ticks: (stolen
+/// by the hypervisor, all states); None where unknown.
+fn machine_cpu_ticks() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let ticks: Vec<u64> = stat.lines().next()?.strip_prefix("cpu ")?.split_whitespace().map(|t| t.parse().ok()).collect::<Option<_>>()?;
+    Some((*ticks.get(7)?, ticks.iter().sum()))
 }
 
 fn write_json(path: &Path, s: &Summary) -> Result<()> {

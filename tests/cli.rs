@@ -42,6 +42,10 @@ fn every_shipped_case_runs_a_few_steps_on_two_ranks() {
         let out = mpirun(2, &["run", path.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "5"]);
         assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
         assert_eq!(summary(&dir)["steps"], 5, "{}", path.display());
+        // Null where the loop is shorter than a clock tick of /proc/stat.
+        let s = summary(&dir);
+        let steal = s.get("cpu_steal_fraction").expect("summary has cpu_steal_fraction");
+        assert!(steal.is_null() || steal.as_f64().is_some_and(|f| (0.0..=1.0).contains(&f)), "{}: cpu_steal_fraction {steal}", path.display());
     }
 }
 
