@@ -13,13 +13,16 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
     """Run `case` with `--set` overrides `sets` into `out` on `ranks` ranks. Returns the summary,
     or None when the run failed; a failure leaves failed.txt with the solver's message and is
     reused like a finished run unless `force`. An unfinished run with checkpoints continues from
-    the newest usable snapshot or checkpoint (`--restart latest`) unless `force`."""
+    the newest usable snapshot or checkpoint (`--restart latest`) unless `force`. A run stopped
+    before its end (a signal or a STOP file) is unfinished: this exits, naming it, and the same
+    call continues it later."""
     out = pathlib.Path(out)
     summary, failed = out / "summary.json", out / "failed.txt"
     if not force:
         if summary.exists():
-            return json.loads(summary.read_text())
-        if failed.exists():
+            if not stopped_by(summary):
+                return json.loads(summary.read_text())
+        elif failed.exists():
             return None
     cmd = ["mpirun", "--oversubscribe", "-n", str(ranks), binary, "run", str(case), "--out", str(out)]
     cmd += [x for s in sets for x in ("--set", s)]
@@ -29,6 +32,9 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
     failed.unlink(missing_ok=True)
     summary.unlink(missing_ok=True)
     r = subprocess.run(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if stopped_by(summary):
+        raise SystemExit(f"{out}: stopped by {stopped_by(summary)} at step {json.loads(summary.read_text())['steps']}; "
+                         "the same command continues it from its checkpoint")
     if r.returncode != 0:
         why = [l for l in r.stderr.splitlines() if "error" in l] or r.stderr.splitlines()[-1:]
         out.mkdir(parents=True, exist_ok=True)
@@ -36,6 +42,11 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
         print("  failed:", failed.read_text(), flush=True)
         return None
     return json.loads(summary.read_text())
+
+
+def stopped_by(summary):
+    """What stopped the run of `summary` (summary.json) before its end, or None."""
+    return summary.exists() and json.loads(summary.read_text()).get("stopped_by")
 
 
 def final_snapshot(out):
