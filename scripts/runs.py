@@ -9,6 +9,11 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
            OMPI_MCA_btl="self,vader", OMPI_MCA_pml="ob1", OMPI_MCA_btl_vader_single_copy_mechanism="none")
 
 
+def set_args(sets):
+    """`--set KEY=VALUE` arguments of thermosph for each override in `sets`."""
+    return [x for s in sets for x in ("--set", s)]
+
+
 def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
     """Run `case` with `--set` overrides `sets` into `out` on `ranks` ranks. Returns the summary,
     or None when the run failed; a failure leaves failed.txt with the solver's message and is
@@ -25,7 +30,7 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
         elif failed.exists():
             return None
     cmd = ["mpirun", "--oversubscribe", "-n", str(ranks), binary, "run", str(case), "--out", str(out)]
-    cmd += [x for s in sets for x in ("--set", s)]
+    cmd += set_args(sets)
     if not force and any(out.glob("checkpoint_*.h5")):
         cmd += ["--restart", "latest"]
     print(" ".join(cmd), flush=True)
