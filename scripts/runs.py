@@ -41,7 +41,10 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
         raise SystemExit(f"{out}: stopped by {stopped_by(summary)} at step {json.loads(summary.read_text())['steps']}; "
                          "the same command continues it from its checkpoint")
     if r.returncode != 0:
-        why = [l for l in r.stderr.splitlines() if "error" in l] or r.stderr.splitlines()[-1:]
+        # thermosph's own message ("thermosph: rank R: stopped: ..." or "error: ...") rather than
+        # mpirun's notice of the abort that follows it.
+        lines = r.stderr.splitlines()
+        why = [l for l in lines if l.startswith(("thermosph:", "error:"))] or [l for l in lines if "error" in l] or lines[-1:]
         out.mkdir(parents=True, exist_ok=True)
         failed.write_text(why[0] if why else f"exit {r.returncode}")
         print("  failed:", failed.read_text(), flush=True)

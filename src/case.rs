@@ -131,7 +131,8 @@ pub struct Fluid {
     pub viscosity: Option<f64>,
     /// Thermal conductivity k (W/(m K)).
     pub conductivity: Option<f64>,
-    /// Thermal expansion coefficient beta (1/K), used by Boussinesq buoyancy.
+    /// Thermal expansion coefficient beta (1/K), used by Boussinesq buoyancy and the
+    /// thermal-expansion equation of state.
     pub expansion: Option<f64>,
     /// Rayleigh number g beta dT L^3/(nu a).
     pub rayleigh: Option<f64>,
@@ -159,7 +160,8 @@ pub struct Walls {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum WallThermal {
-    /// Zero heat flux: no conduction between fluid and this wall.
+    /// Zero heat flux: no net conduction between fluid and this wall (wall particles at the
+    /// conduction-weighted fluid temperature, or mirror pairs; `thermal.adiabatic_walls`).
     Adiabatic,
     /// Fixed temperature `temperature`.
     Isothermal,

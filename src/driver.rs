@@ -38,7 +38,7 @@ pub struct Summary {
     pub fluid_particles: u64,
     /// Steady state reached.
     pub steady: bool,
-    /// Rayleigh and Prandtl numbers.
+    /// Rayleigh number.
     pub rayleigh: f64,
     /// Prandtl number.
     pub prandtl: f64,

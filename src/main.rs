@@ -114,7 +114,8 @@ fn say(line: &str) {
     let _ = std::io::stderr().write_all(format!("{line}\n").as_bytes());
 }
 
-/// A panic on one rank ends the whole job at once (TOOLCHAIN.md pitfall 2).
+/// A panic on one rank ends the whole job at once: unwinding would otherwise finalise MPI on
+/// that rank while the others wait for it in a collective, and the job would hang.
 fn install_abort_hook() {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {

@@ -39,11 +39,6 @@ impl Neighbours {
         self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r]).map(|((&j, &w), &f)| (j as usize, w, f))
     }
 
-    /// Number of listed pairs (self pairs included).
-    pub fn pairs(&self) -> usize {
-        self.list.len()
-    }
-
     /// Lists for the first `n_owned` of `pos`, candidates from all of `pos` within the kernel
     /// support; `origin` fixes the global cell grid (cells of edge the support radius).
     pub fn build<K: Kernel>(kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) -> Self {

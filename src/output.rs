@@ -227,7 +227,8 @@ fn write_file(
 }
 
 /// Rows `start..start+count` of `ds` (each `width` wide) from `data`, as one collective MPI-IO
-/// write (hdf5-metno's own writes are independent; TOOLCHAIN.md pitfall 1).
+/// write. hdf5-metno's `write_slice` is an independent MPI-IO write, and compressed datasets
+/// need collective ones, so this goes through hdf5-sys with a collective transfer list.
 fn collective_write(ds: &hdf5::Dataset, mem_type: hdf5_sys::h5i::hid_t, start: u64, count: usize, width: usize, data: *const std::ffi::c_void) -> Result<()> {
     let rank = if width == 1 { 1 } else { 2 };
     let st: [h5::hsize_t; 2] = [start, 0];

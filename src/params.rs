@@ -55,7 +55,7 @@ pub struct Params {
     pub height: f64,
     /// Periodic along y with period `height`.
     pub periodic_y: bool,
-    /// Fluid particles along x and y.
+    /// Fluid particles along x.
     pub nx: usize,
     /// Fluid particles along y.
     pub ny: usize,
@@ -153,7 +153,7 @@ pub struct Params {
     pub output_interval: f64,
     /// Steady-state window (s).
     pub steady_window: f64,
-    /// Steady tolerances (change, balance).
+    /// Steady tolerance: largest relative change between windows.
     pub steady_tolerance: f64,
     /// Hot/cold Nu balance tolerance.
     pub balance_tolerance: f64,
@@ -196,7 +196,8 @@ impl Params {
         }
     }
 
-    /// Names of the active physical effects, in pipeline order.
+    /// Names of the active physical effects (grouped by physics; the pipeline's order is in
+    /// `pipeline::build`).
     pub fn effects(&self) -> Vec<String> {
         let mut e = Vec::new();
         if self.flow {

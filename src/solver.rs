@@ -98,7 +98,7 @@ pub struct Solver<D: Domain> {
     heat_through: Vec<ExactSum>,
     /// Global thermal energy of the fluid at the start.
     thermal_energy_start: f64,
-    /// Time in halo exchange, neighbour search and integration.
+    /// Time in halo exchange and migration.
     pub t_exchange: Duration,
     /// Time in neighbour search.
     pub t_neighbours: Duration,

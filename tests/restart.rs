@@ -30,7 +30,7 @@ fn checkpoint(dir: &Path, step: u64) -> PathBuf {
 }
 
 /// The uninterrupted run on 2 ranks against: a restart at step 200 on 3 ranks to step 400,
-/// that one's checkpoint continued on 4 ranks to 600, and a restart at 200 on 1 rank to 600.
+/// that one's checkpoint continued on 4 ranks to 800, and a restart at 200 on 1 rank to 800.
 /// Checkpoints rotate: only the newest three are kept.
 #[test]
 fn a_restart_continues_bitwise_on_any_rank_count() {
