@@ -17,7 +17,7 @@ Writes into --out, from the records (nothing typed in):
 --existing tabulates and plots only the runs already done (a study in progress).
 --quick runs the smallest sizes (Ra = 1e3, a few minutes on 2 cores) so the study is tested.
 """
-import argparse, csv, json, math, pathlib
+import argparse, csv, json, math, pathlib, re
 
 import numpy as np
 
@@ -156,7 +156,8 @@ def main():
             continue
         row = {"Ra": f"{ra:.0e}", "nx": nx, "kernel": kernel, "option": option}
         if "failed" in rec:
-            row["status"] = "failed: " + rec["failed"].replace(",", ";")
+            # The solver's reason, without the path of the final snapshot it names first.
+            row["status"] = "failed: " + re.sub(r"^.*\.h5: ", "", rec["failed"]).replace(",", ";")
             rows.append(row)
             continue
         s = rec["summary"]
