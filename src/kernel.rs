@@ -308,28 +308,16 @@ mod tests {
                 }
             }
         }
-        assert!((zeroth - 1.0).abs() < 1e-6, "normalisation {zeroth}");
-        assert!((grad_moment + 1.0).abs() < 1e-4, "gradient moment {grad_moment}");
-        assert!(grad.norm() < 1e-6, "gradient sum {}", grad.norm());
+        assert!((zeroth - 1.0).abs() < 1e-6, "{}: normalisation {zeroth}", std::any::type_name::<K>());
+        assert!((grad_moment + 1.0).abs() < 1e-4, "{}: gradient moment {grad_moment}", std::any::type_name::<K>());
+        assert!(grad.norm() < 1e-6, "{}: gradient sum {}", std::any::type_name::<K>(), grad.norm());
     }
 
     #[test]
-    fn wendland_c2_moments() {
+    fn lattice_moments_of_every_kernel() {
         moments::<WendlandC2>();
-    }
-
-    #[test]
-    fn cubic_spline_moments() {
         moments::<CubicSpline>();
-    }
-
-    #[test]
-    fn wendland_c4_moments() {
         moments::<WendlandC4>();
-    }
-
-    #[test]
-    fn quintic_spline_moments() {
         moments::<QuinticSpline>();
     }
 
@@ -339,7 +327,7 @@ mod tests {
         for i in 1..(k.support() * 100.0) as usize {
             let r = i as f64 * 0.01;
             let fd = (k.w(r + 1e-6) - k.w(r - 1e-6)) / 2e-6;
-            assert!((fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()), "r={r}: {fd} vs {}", k.dw_dr(r));
+            assert!((fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()), "{}: r={r}: {fd} vs {}", std::any::type_name::<K>(), k.dw_dr(r));
         }
     }
 
@@ -349,8 +337,8 @@ mod tests {
         for i in 1..(k.support() * 110.0) as usize {
             let r = i as f64 * 0.01;
             let (w, f) = k.w_and_f(r);
-            assert!((w - k.w(r)).abs() <= 1e-12 * k.w(0.0), "W at r={r}");
-            assert!((f - k.dw_dr(r) / r).abs() <= 1e-12 * (1.0 + f.abs()), "F at r={r}");
+            assert!((w - k.w(r)).abs() <= 1e-12 * k.w(0.0), "{}: W at r={r}", std::any::type_name::<K>());
+            assert!((f - k.dw_dr(r) / r).abs() <= 1e-12 * (1.0 + f.abs()), "{}: F at r={r}", std::any::type_name::<K>());
         }
     }
 
@@ -363,22 +351,10 @@ mod tests {
     }
 
     #[test]
-    fn wendland_c2_derivative() {
+    fn derivative_of_every_kernel() {
         derivative::<WendlandC2>();
-    }
-
-    #[test]
-    fn cubic_spline_derivative() {
         derivative::<CubicSpline>();
-    }
-
-    #[test]
-    fn wendland_c4_derivative() {
         derivative::<WendlandC4>();
-    }
-
-    #[test]
-    fn quintic_spline_derivative() {
         derivative::<QuinticSpline>();
     }
 }
