@@ -4,13 +4,16 @@ the Boussinesq body force (top row), the paper's modified equation of state (mid
 thermal-expansion equation of state (bottom row), with their Nu and velocity maxima side by side.
 
     python3 scripts/figure1.py [--ranks 2] [--out docs/figure1] [--runs out/figure1]
-                               [--modified-end-time 133] [--force] [--existing]
+                               [--modified-end-time 133] [--force [CASE ...]] [--existing]
 
 Runs the three shipped Ra = 1e5 cases into --runs. The modified EOS does not settle to the
 solver's steady test, so its run ends at --modified-end-time (default 0.5 L^2/a). What the
 figure needs of a run (summary.json and the fluid's final positions, velocities and
 temperatures) is kept as OUT/runs/CASE.h5, and a model with a record is not run again unless
---force. Writes OUT/figure1.png and OUT/models.md, OUT/models.csv.
+--force; `--force CASE ...` reruns only the cases whose file name contains one of the words
+(e.g. `--force modified thermal`). --force sets the record aside as CASE.h5.old until the rerun is
+recorded, so a forced rerun stopped before its end continues from its checkpoint by the same
+command without --force. Writes OUT/figure1.png and OUT/models.md, OUT/models.csv.
 """
 import argparse, json, pathlib
 
@@ -30,22 +33,28 @@ def main():
     ap.add_argument("--runs", default=str(ROOT / "out" / "figure1"))
     ap.add_argument("--modified-end-time", type=float, default=133.0, help="s, free-fall units of that case")
     ap.add_argument("--bin", default=BIN)
-    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--force", nargs="*", metavar="CASE", help="rerun (only the cases whose file name contains one of these)")
     ap.add_argument("--existing", action="store_true", help="use the records and finished runs, start none")
     a = ap.parse_args()
     rows, fields = [], []
     for name, case in MODELS:
         record = pathlib.Path(a.out) / "runs" / (pathlib.Path(case).stem + ".h5")
-        if not record.exists() or a.force:
+        force = a.force is not None and (not a.force or any(w in case for w in a.force))
+        if force and record.exists():
+            # Set aside, not deleted, until the rerun is recorded; without a record, a rerun
+            # stopped before its end continues from its checkpoint without --force.
+            record.replace(record.with_suffix(".h5.old"))
+        if not record.exists():
             out = pathlib.Path(a.runs) / pathlib.Path(case).stem
             if a.existing and not (out / "summary.json").exists():
                 print(f"{name}: no record {record} and no finished run in {out}, left out")
                 continue
             sets = [f"run.end_time={a.modified_end_time}"] if "modified" in case else []
-            s = run_case(ROOT / "cases" / case, out, sets, a.ranks, a.bin, a.force)
+            s = run_case(ROOT / "cases" / case, out, sets, a.ranks, a.bin, force)
             if s is None:
                 raise SystemExit(f"{case}: {(out / 'failed.txt').read_text()}")
             write_record(record, s, final_snapshot(out))
+            record.with_suffix(".h5.old").unlink(missing_ok=True)
         s, snap = read_record(record)
         ref = s["reference"]
         rows.append({"model": name, "steady": s["steady"], "time_L2/a": round(s["time"] * s["velocity_unit"], 3),
