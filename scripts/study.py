@@ -43,7 +43,7 @@ FULL = {  # Ra -> resolutions; kernels and options as below
     1e3: [20, 30, 40, 60],
     1e4: [20, 30, 40, 60],
     1e5: [40, 50, 70, 100],
-    1e6: [40, 50, 70, 100],  # 150 x 150 would take about four hours on one core
+    1e6: [30, 40, 50, 70, 100],  # the quintic's 100 takes about 3 h on one core, 150 longer
 }
 QUICK = {1e3: [12, 16, 24]}
 
