@@ -38,8 +38,8 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
     summary.unlink(missing_ok=True)
     r = subprocess.run(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if stopped_by(summary):
-        raise SystemExit(f"{out}: stopped by {stopped_by(summary)} at step {json.loads(summary.read_text())['steps']}; "
-                         "the same command continues it from its checkpoint")
+        s = json.loads(summary.read_text())
+        raise SystemExit(f"{out}: stopped by {s['stopped_by']} at step {s['steps']}; the same command continues it from its checkpoint")
     if r.returncode != 0:
         # thermosph's own message ("thermosph: rank R: stopped: ..." or "error: ...") rather than
         # mpirun's notice of the abort that follows it.

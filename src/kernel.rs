@@ -290,6 +290,7 @@ mod tests {
     /// Sums over a fine lattice approximate the integrals: int W = 1, int r_x dW/dx = -1
     /// (first moment of the gradient), int grad W = 0.
     fn moments<K: Kernel>() {
+        let name = std::any::type_name::<K>();
         let h = 1.0;
         let k = K::new(h);
         let dx = 0.01;
@@ -308,9 +309,9 @@ mod tests {
                 }
             }
         }
-        assert!((zeroth - 1.0).abs() < 1e-6, "{}: normalisation {zeroth}", std::any::type_name::<K>());
-        assert!((grad_moment + 1.0).abs() < 1e-4, "{}: gradient moment {grad_moment}", std::any::type_name::<K>());
-        assert!(grad.norm() < 1e-6, "{}: gradient sum {}", std::any::type_name::<K>(), grad.norm());
+        assert!((zeroth - 1.0).abs() < 1e-6, "{name}: normalisation {zeroth}");
+        assert!((grad_moment + 1.0).abs() < 1e-4, "{name}: gradient moment {grad_moment}");
+        assert!(grad.norm() < 1e-6, "{name}: gradient sum {}", grad.norm());
     }
 
     #[test]
@@ -323,22 +324,24 @@ mod tests {
 
     /// dW/dr agrees with a centred finite difference of W.
     fn derivative<K: Kernel>() {
+        let name = std::any::type_name::<K>();
         let k = K::new(0.7);
         for i in 1..(k.support() * 100.0) as usize {
             let r = i as f64 * 0.01;
             let fd = (k.w(r + 1e-6) - k.w(r - 1e-6)) / 2e-6;
-            assert!((fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()), "{}: r={r}: {fd} vs {}", std::any::type_name::<K>(), k.dw_dr(r));
+            assert!((fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()), "{name}: r={r}: {fd} vs {}", k.dw_dr(r));
         }
     }
 
     /// The fused evaluation agrees with W and (dW/dr)/r.
     fn fused<K: Kernel>() {
+        let name = std::any::type_name::<K>();
         let k = K::new(0.7);
         for i in 1..(k.support() * 110.0) as usize {
             let r = i as f64 * 0.01;
             let (w, f) = k.w_and_f(r);
-            assert!((w - k.w(r)).abs() <= 1e-12 * k.w(0.0), "{}: W at r={r}", std::any::type_name::<K>());
-            assert!((f - k.dw_dr(r) / r).abs() <= 1e-12 * (1.0 + f.abs()), "{}: F at r={r}", std::any::type_name::<K>());
+            assert!((w - k.w(r)).abs() <= 1e-12 * k.w(0.0), "{name}: W at r={r}");
+            assert!((f - k.dw_dr(r) / r).abs() <= 1e-12 * (1.0 + f.abs()), "{name}: F at r={r}");
         }
     }
 
