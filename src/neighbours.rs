@@ -9,7 +9,8 @@ use crate::math::{Vector, DIM};
 
 /// Neighbour lists of the owned particles, in compressed-row form, with the kernel value
 /// W(r_ij) and F_ij = (dW/dr)/r_ij of every pair (grad_i W_ij = F_ij r_ij), computed once per
-/// step since positions are fixed between drifts. Rebuilding reuses every buffer.
+/// step since positions are fixed between drifts. Rebuilding reuses every buffer; `list` and
+/// `w` are longer than the pairs (`start` marks where they end).
 #[derive(Debug, Clone, Default)]
 pub struct Neighbours {
     start: Vec<usize>,
@@ -23,6 +24,8 @@ pub struct Neighbours {
     cell_start: Vec<usize>,
     fill: Vec<usize>,
     sorted: Vec<u32>,
+    /// Positions in `sorted` order, so a stencil row's candidates are contiguous in memory.
+    sorted_pos: Vec<Vector>,
 }
 
 impl Neighbours {
@@ -56,9 +59,6 @@ impl Neighbours {
     pub fn rebuild<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
         let radius = kernel.support();
         self.start.clear();
-        self.list.clear();
-        self.w.clear();
-        self.f.clear();
         if pos.is_empty() {
             self.start.resize(n_owned + 1, 0);
             return;
@@ -105,8 +105,15 @@ impl Neighbours {
             self.sorted[self.cell_start[k]..self.cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
         }
 
+        self.sorted_pos.clear();
+        self.sorted_pos.extend(self.sorted.iter().map(|&j| pos[j as usize]));
+
         let rows = stencil_rows();
         let r2 = radius * radius;
+        // Candidates are written unconditionally and kept by advancing `len` only when they lie
+        // inside the support: no branch on the distance, which a random lattice makes
+        // unpredictable. The buffers grow ahead of `len` by at least a row of candidates.
+        let mut len = 0;
         self.start.push(0);
         for i in 0..n_owned {
             let ci = self.cells[i];
@@ -121,24 +128,44 @@ impl Neighbours {
                 first[0] = (ci[0] - 1).max(lo[0]);
                 last[0] = (ci[0] + 1).min(hi[0]);
                 let range = self.cell_start[linear(&first)]..self.cell_start[linear(&last) + 1];
-                for &j in &self.sorted[range] {
-                    let d2 = (xi - pos[j as usize]).norm_squared();
-                    if d2 < r2 {
-                        self.list.push(j);
-                        // W_ij replaces it below.
-                        self.w.push(d2);
-                    }
+                if len + range.len() > self.list.len() {
+                    let grown = (self.list.len() + self.list.len() / 8).max(len + range.len());
+                    self.list.resize(grown, 0);
+                    self.w.resize(grown, 0.0);
                 }
+                let (list, d2s) = (&mut self.list[len..len + range.len()], &mut self.w[len..len + range.len()]);
+                let mut kept = 0;
+                for (&j, xj) in self.sorted[range.clone()].iter().zip(&self.sorted_pos[range]) {
+                    let d2 = (xi - xj).norm_squared();
+                    list[kept] = j;
+                    // W_ij replaces it below.
+                    d2s[kept] = d2;
+                    kept += (d2 < r2) as usize;
+                }
+                len += kept;
             }
-            self.start.push(self.list.len());
+            self.start.push(len);
         }
         // Kernel values of every pair from its squared distance, in one pass without branches,
         // which the compiler vectorises.
-        self.f.resize(self.w.len(), 0.0);
-        for (w, f) in self.w.iter_mut().zip(self.f.iter_mut()) {
+        self.f.resize(len, 0.0);
+        for (w, f) in self.w[..len].iter_mut().zip(self.f.iter_mut()) {
             (*w, *f) = kernel.w_and_f(w.sqrt());
         }
     }
+}
+
+/// A storage order for `pos` that follows the neighbour search: by cell of the grid `build`
+/// uses (edge `radius`, fixed by `origin`; last dimension slowest, x fastest), then by global
+/// id. Particles stored in it visit their neighbours' data nearly in memory order, and the
+/// search's own sort becomes a pass over sorted input. Results do not depend on storage order.
+pub fn cell_order(pos: &[Vector], gid: &[u64], origin: Vector, radius: f64) -> Vec<usize> {
+    let key = |k: usize| -> ([i64; DIM], u64) {
+        (std::array::from_fn(|d| ((pos[k][DIM - 1 - d] - origin[DIM - 1 - d]) / radius).floor() as i64), gid[k])
+    };
+    let mut keyed: Vec<(([i64; DIM], u64), usize)> = (0..pos.len()).map(|k| (key(k), k)).collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, k)| k).collect()
 }
 
 /// The 3^(d-1) offsets in the dimensions after x, in a fixed order (last dimension slowest);
