@@ -214,7 +214,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let last = solver.windows.last().copied().unwrap_or_default();
     let mut stage_seconds: BTreeMap<String, f64> = solver
         .pipeline
-        .names()
+        .stage_names()
         .into_iter()
         .zip(&solver.pipeline.timers)
         .map(|(n, t)| (n.to_string(), t.as_secs_f64()))

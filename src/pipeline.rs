@@ -7,6 +7,11 @@ use crate::exact_sum::ExactSum;
 use crate::neighbours::Neighbours;
 use crate::params::Params;
 use crate::particles::{Field, Particles, FLUID};
+use crate::kernel::KernelKind;
+use crate::physics::cleary1999_conduction::Conduction;
+use crate::physics::lind2012_shifting::Shifting;
+use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
+use crate::physics::pair_terms::PairTerms;
 use crate::physics::{self, BodyForce, EquationOfState, Hydrostatic};
 use crate::domain::Domain;
 use std::collections::BTreeSet;
@@ -23,10 +28,14 @@ pub struct StepReport {
 pub trait Stage {
     /// Name shown in profiles.
     fn name(&self) -> &'static str;
+    /// The effects it computes.
+    fn effects(&self) -> Vec<&'static str> {
+        vec![self.name()]
+    }
     /// Fields of neighbours (halo copies included) this stage reads.
     fn reads(&self) -> &[Field];
     /// Fields this stage writes on owned particles.
-    fn writes(&self) -> &'static [Field];
+    fn writes(&self) -> &[Field];
     /// Run on the owned particles.
     fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport);
     /// Whether the result depends on the particle positions alone (then it holds while the
@@ -50,7 +59,7 @@ impl Stage for Density {
             _ => &[],
         }
     }
-    fn writes(&self) -> &'static [Field] {
+    fn writes(&self) -> &[Field] {
         &[Field::NumberDensity]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
@@ -58,26 +67,6 @@ impl Stage for Density {
     }
     fn positional(&self) -> bool {
         self.reads().is_empty()
-    }
-}
-
-struct Shifting {
-    a: f64,
-    h: f64,
-    w_dx: f64,
-}
-impl Stage for Shifting {
-    fn name(&self) -> &'static str {
-        "particle_shifting"
-    }
-    fn reads(&self) -> &[Field] {
-        &[Field::NumberDensity]
-    }
-    fn writes(&self) -> &'static [Field] {
-        &[Field::Shift]
-    }
-    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::lind2012_shifting::shifting_direction(p, nb, self.a, self.h, self.w_dx);
     }
 }
 
@@ -92,7 +81,7 @@ impl Stage for Eos {
     fn reads(&self) -> &[Field] {
         &[]
     }
-    fn writes(&self) -> &'static [Field] {
+    fn writes(&self) -> &[Field] {
         &[Field::Pressure]
     }
     fn run(&self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
@@ -116,71 +105,11 @@ impl Stage for Walls {
     fn reads(&self) -> &[Field] {
         &[Field::NumberDensity, Field::Pressure, Field::Temperature, Field::Velocity]
     }
-    fn writes(&self) -> &'static [Field] {
+    fn writes(&self) -> &[Field] {
         &[Field::NumberDensity, Field::Pressure, Field::Temperature, Field::Velocity]
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
         physics::adami2012_walls::wall_state(p, nb, &self.prm);
-    }
-}
-
-struct Pressure {
-    mass: f64,
-    split: Option<Hydrostatic>,
-}
-impl Stage for Pressure {
-    fn name(&self) -> &'static str {
-        "pressure_force"
-    }
-    fn reads(&self) -> &[Field] {
-        &[Field::NumberDensity, Field::Pressure]
-    }
-    fn writes(&self) -> &'static [Field] {
-        &[Field::Acceleration]
-    }
-    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::momentum::pressure_force(p, nb, self.mass, self.split.as_ref());
-    }
-}
-
-struct ArtificialViscosity {
-    mass: f64,
-    alpha: f64,
-    c0: f64,
-    h: f64,
-}
-impl Stage for ArtificialViscosity {
-    fn name(&self) -> &'static str {
-        "artificial_viscosity"
-    }
-    fn reads(&self) -> &[Field] {
-        &[Field::NumberDensity, Field::Velocity]
-    }
-    fn writes(&self) -> &'static [Field] {
-        &[Field::Acceleration]
-    }
-    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::momentum::artificial_viscosity(p, nb, self.mass, self.alpha, self.c0, self.h);
-    }
-}
-
-struct Viscous {
-    mass: f64,
-    mu: f64,
-    h: f64,
-}
-impl Stage for Viscous {
-    fn name(&self) -> &'static str {
-        "viscous_force"
-    }
-    fn reads(&self) -> &[Field] {
-        &[Field::NumberDensity, Field::Velocity]
-    }
-    fn writes(&self) -> &'static [Field] {
-        &[Field::Acceleration]
-    }
-    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::momentum::viscous_force(p, nb, self.mass, self.mu, self.h);
     }
 }
 
@@ -199,7 +128,7 @@ impl Stage for Body {
     fn reads(&self) -> &[Field] {
         &[]
     }
-    fn writes(&self) -> &'static [Field] {
+    fn writes(&self) -> &[Field] {
         &[Field::Acceleration]
     }
     fn run(&self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
@@ -207,24 +136,29 @@ impl Stage for Body {
     }
 }
 
-struct Conduction {
-    prm: Params,
+/// The pair terms, summed in one pass (see `physics::pair_terms`).
+struct Pairs {
+    terms: PairTerms,
+    reads: Vec<Field>,
+    writes: Vec<Field>,
+    kernel: KernelKind,
+    h: f64,
 }
-impl Stage for Conduction {
+impl Stage for Pairs {
     fn name(&self) -> &'static str {
-        "heat_conduction"
+        "pair_terms"
+    }
+    fn effects(&self) -> Vec<&'static str> {
+        self.terms.effects()
     }
     fn reads(&self) -> &[Field] {
-        &[Field::NumberDensity, Field::Temperature, Field::Conductivity]
+        &self.reads
     }
-    fn writes(&self) -> &'static [Field] {
-        &[Field::EnergyRate]
+    fn writes(&self) -> &[Field] {
+        &self.writes
     }
     fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport) {
-        let prm = &self.prm;
-        crate::with_kernel!(prm.kernel, prm.h, k => physics::cleary1999_conduction::heat_conduction(
-            &k, p, nb, prm.mass, prm.k, prm.laplacian_scale, &prm.walls, prm.mirror_adiabatic, &mut report.wall_heat
-        ));
+        crate::with_kernel!(self.kernel, self.h, k => self.terms.evaluate(&k, p, nb, &mut report.wall_heat));
     }
 }
 
@@ -243,8 +177,13 @@ impl Pipeline {
         Self { stages, timers }
     }
 
-    /// Stage names, in order.
+    /// The effects the stages compute, in order.
     pub fn names(&self) -> Vec<&'static str> {
+        self.stages.iter().flat_map(|s| s.effects()).collect()
+    }
+
+    /// Stage names, in the order of `timers`.
+    pub fn stage_names(&self) -> Vec<&'static str> {
         self.stages.iter().map(|s| s.name()).collect()
     }
 
@@ -301,24 +240,29 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
     if !prm.walls.is_empty() {
         s.push(Box::new(Walls { prm: prm.clone() }));
     }
+    let mut terms = PairTerms::default();
     if prm.shifting > 0.0 {
         let w_dx = crate::with_kernel!(prm.kernel, prm.h, k => crate::kernel::Kernel::w(&k, prm.dx));
-        s.push(Box::new(Shifting { a: prm.shifting, h: prm.h, w_dx }));
+        terms.shifting = Some(Shifting { a: prm.shifting, h: prm.h, w_dx });
     }
     if prm.flow {
-        s.push(Box::new(Pressure { mass: prm.mass, split: prm.hydrostatic_split() }));
+        terms.pressure = Some(PressureForce { mass: prm.mass, split: prm.hydrostatic_split() });
         if prm.mu > 0.0 {
-            s.push(Box::new(Viscous { mass: prm.mass, mu: prm.mu * prm.laplacian_scale, h: prm.h }));
+            terms.viscous = Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale, prm.h));
         }
         if prm.artificial_viscosity > 0.0 {
-            s.push(Box::new(ArtificialViscosity { mass: prm.mass, alpha: prm.artificial_viscosity, c0: prm.c0, h: prm.h }));
-        }
-        if prm.body != BodyForce::None {
-            s.push(Box::new(Body { force: prm.body, mass: prm.mass, split: prm.hydrostatic_split() }));
+            terms.artificial_viscosity = Some(ArtificialViscosity::new(prm.mass, prm.artificial_viscosity, prm.c0, prm.h));
         }
     }
     if prm.thermal {
-        s.push(Box::new(Conduction { prm: prm.clone() }));
+        terms.conduction = Some(Conduction::new(prm.mass, prm.k, prm.laplacian_scale, prm.h, prm.support, &prm.walls, prm.mirror_adiabatic));
+    }
+    if !terms.effects().is_empty() {
+        let (reads, writes) = (terms.reads(), terms.writes());
+        s.push(Box::new(Pairs { terms, reads, writes, kernel: prm.kernel, h: prm.h }));
+    }
+    if prm.flow && prm.body != BodyForce::None {
+        s.push(Box::new(Body { force: prm.body, mass: prm.mass, split: prm.hydrostatic_split() }));
     }
     s
 }

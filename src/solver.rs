@@ -243,12 +243,14 @@ impl<D: Domain> Solver<D> {
         let fixed = !self.prm.flow && self.nb.is_built();
         if !fixed {
             let t = Instant::now();
-            // Owned particles in cell order for the neighbour search and the pair loops; the
-            // halo is dropped first, since the exchange places its copies.
-            self.p.drop_halo();
-            let order = crate::neighbours::cell_order(&self.p.pos, &self.p.gid, self.prm.origin(), self.prm.support);
-            self.p.permute(&order);
-            self.t_neighbours += t.elapsed();
+            // Moving particles are kept in cell order for the neighbour search and the pair
+            // loops; the halo is dropped first, since the exchange places its copies.
+            if self.prm.flow {
+                self.p.drop_halo();
+                let order = crate::neighbours::cell_order(&self.p.pos, &self.p.gid, self.prm.origin(), self.prm.support);
+                self.p.permute(&order);
+                self.t_neighbours += t.elapsed();
+            }
             let t = Instant::now();
             self.domain.exchange(&mut self.p, &self.halo_fields)?;
             self.t_exchange += t.elapsed();

@@ -4,7 +4,8 @@
 //! harmonic form makes the flux continuous across a jump). Pairwise antisymmetric: heat is
 //! conserved to round-off. Adiabatic wall particles carry the conduction-weighted fluid
 //! temperature (see `adami2012_walls`), so their net exchange is zero; the part of the sum from
-//! isothermal wall particles is the wall heat flow behind Nu.
+//! isothermal wall particles is the wall heat flow behind Nu. The sum runs in
+//! `physics::pair_terms`.
 //!
 //! With `mirror` adiabatic walls, adiabatic wall particles take no part; instead every fluid
 //! pair (i, j) near such a wall also interacts through the mirror image of j across the wall
@@ -15,72 +16,112 @@
 
 use crate::exact_sum::ExactSum;
 use crate::kernel::Kernel;
+use crate::math::Vector;
 use crate::neighbours::Neighbours;
 use crate::params::WallGroup;
-use crate::particles::{Particles, FLUID};
+use crate::particles::{Kind, FLUID};
 use crate::physics::eta2;
 
-/// Add conduction to dU/dt of the owned fluid particles; add the heat flow rate per unit depth
-/// (W/m^(3-d)) from each wall group into the fluid to `wall_heat[group]`. `k` is the
-/// conductivity where the particles carry none; `scale` the lattice Laplacian scale; `mirror`
-/// selects mirror pairs instead of wall particles at adiabatic walls.
-#[allow(clippy::too_many_arguments)]
-pub fn heat_conduction<K: Kernel>(
-    kernel: &K,
-    p: &mut Particles,
-    nb: &Neighbours,
-    mass: f64,
-    k: f64,
+/// What a neighbour of a fluid particle is to conduction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Partner {
+    /// Fluid, or an adiabatic wall particle in the sum.
+    Inside,
+    /// A particle of isothermal wall group `g`: its part of the sum is also heat from that wall.
+    Isothermal(usize),
+    /// An adiabatic wall particle left out for the mirror pairs.
+    Mirrored,
+}
+
+/// Conduction of a case: conductivity, scale and walls.
+#[derive(Debug, Clone)]
+pub struct Conduction {
+    /// Particle mass (kg per unit depth).
+    pub mass: f64,
+    /// k_ij where the particles carry no conductivity: 2 k times the lattice Laplacian scale.
+    k_ij: f64,
+    /// The lattice Laplacian scale, for k_ij from a conductivity field.
     scale: f64,
-    walls: &[WallGroup],
-    mirror: bool,
-    wall_heat: &mut [ExactSum],
-) {
-    let temp = p.temp.as_ref().expect("temperature field");
-    let rate = p.energy_rate.as_mut().expect("energy rate field");
-    let cond = p.conductivity.as_deref();
-    let e2 = eta2(kernel.h());
-    let support = kernel.support();
-    let mirrors: Vec<&WallGroup> = if mirror { walls.iter().filter(|w| w.temperature.is_none()).collect() } else { Vec::new() };
-    let k_of = |i: usize, j: usize| match cond {
-        Some(c) => 4.0 * scale * c[i] * c[j] / (c[i] + c[j]),
-        None => 2.0 * scale * k,
-    };
-    for i in 0..p.n_owned {
-        if p.kind[i] != FLUID {
-            continue;
+    /// eta^2 (m^2).
+    e2: f64,
+    /// Kernel support (m).
+    support: f64,
+    /// Each kind's part in the sum, indexed by particle kind.
+    partner: Vec<Partner>,
+    /// Adiabatic walls whose mirror images take the place of their particles.
+    mirrors: Vec<WallGroup>,
+}
+
+impl Conduction {
+    /// Particle mass `mass`, conductivity `k` where the particles carry none (W/(m K)),
+    /// lattice Laplacian scale `scale`, smoothing length `h` and support (m); `mirror` selects
+    /// mirror pairs instead of wall particles at adiabatic walls.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(mass: f64, k: f64, scale: f64, h: f64, support: f64, walls: &[WallGroup], mirror: bool) -> Self {
+        let partner = std::iter::once(Partner::Inside)
+            .chain(walls.iter().enumerate().map(|(g, w)| match w.temperature {
+                Some(_) => Partner::Isothermal(g),
+                None if mirror => Partner::Mirrored,
+                None => Partner::Inside,
+            }))
+            .collect();
+        let mirrors = if mirror { walls.iter().filter(|w| w.temperature.is_none()).cloned().collect() } else { Vec::new() };
+        Self { mass, k_ij: 2.0 * scale * k, scale, e2: eta2(h), support, partner, mirrors }
+    }
+
+    /// k_ij of a pair with conductivities `c` (W/(m K)), or the case's when the particles
+    /// carry none.
+    #[inline(always)]
+    pub fn k_ij(&self, c: Option<&[f64]>, i: usize, j: usize) -> f64 {
+        match c {
+            Some(c) => 4.0 * self.scale * c[i] * c[j] / (c[i] + c[j]),
+            None => self.k_ij,
         }
-        let mut q = 0.0;
-        for (j, _, f) in nb.pairs_of(i) {
-            let kind = p.kind[j];
-            let group = (kind != FLUID).then(|| (kind - 1) as usize);
-            if mirror && group.is_some_and(|g| walls[g].temperature.is_none()) {
-                continue;
-            }
-            let d2 = (p.pos[i] - p.pos[j]).norm_squared();
-            let term = k_of(i, j) * (temp[i] - temp[j]) * d2 * f / ((d2 + e2) * p.n[i] * p.n[j]);
-            q += term;
-            if let Some(g) = group.filter(|&g| walls[g].temperature.is_some()) {
-                wall_heat[g].add(term);
-            }
+    }
+
+    /// Eq. 14's pair term k_ij (T_i - T_j) F_ij |r_ij|^2/((|r_ij|^2 + eta^2) n_i n_j), from
+    /// T_i - T_j = `t_ij` and |r_ij|^2 = `d2`.
+    #[inline(always)]
+    fn term(&self, k_ij: f64, t_ij: f64, d2: f64, f: f64, n_i: f64, n_j: f64) -> f64 {
+        k_ij * t_ij * d2 * f / ((d2 + self.e2) * n_i * n_j)
+    }
+
+    /// Add pair (i, j)'s part of m dU_i/dt to `q`, and to `wall_heat` of j's group where j is
+    /// an isothermal wall particle; `kind_j` is j's kind.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub fn add_pair(&self, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, k_ij: f64, t_ij: f64, d2: f64, f: f64, n_i: f64, n_j: f64) {
+        let partner = self.partner[kind_j as usize];
+        if partner == Partner::Mirrored {
+            return;
         }
-        for wall in &mirrors {
-            if wall.distance(&p.pos[i]) >= support {
+        let term = self.term(k_ij, t_ij, d2, f, n_i, n_j);
+        *q += term;
+        if let Partner::Isothermal(g) = partner {
+            wall_heat[g].add(term);
+        }
+    }
+
+    /// Add the mirror pairs of fluid particle `i` to `q` (m dU_i/dt): each fluid neighbour j
+    /// through its image across every mirrored adiabatic wall within the support.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_mirror_pairs<K: Kernel>(&self, kernel: &K, q: &mut f64, nb: &Neighbours, i: usize, pos: &[Vector], kind: &[Kind], n: &[f64], temp: &[f64], c: Option<&[f64]>) {
+        for wall in &self.mirrors {
+            if wall.distance(&pos[i]) >= self.support {
                 continue;
             }
             for (j, _, _) in nb.pairs_of(i) {
-                if p.kind[j] != FLUID || j == i {
+                if kind[j] != FLUID || j == i {
                     continue;
                 }
-                let image = p.pos[j] - wall.normal * (2.0 * wall.distance(&p.pos[j]));
-                let d2 = (p.pos[i] - image).norm_squared();
-                if d2 >= support * support {
+                let image = pos[j] - wall.normal * (2.0 * wall.distance(&pos[j]));
+                let d2 = (pos[i] - image).norm_squared();
+                if d2 >= self.support * self.support {
                     continue;
                 }
                 let f = kernel.w_and_f(d2.sqrt()).1;
-                q += k_of(i, j) * (temp[i] - temp[j]) * d2 * f / ((d2 + e2) * p.n[i] * p.n[j]);
+                *q += self.term(self.k_ij(c, i, j), temp[i] - temp[j], d2, f, n[i], n[j]);
             }
         }
-        rate[i] += q / mass;
     }
 }

@@ -7,22 +7,30 @@
 //! sum; the global |v|max (rather than each particle's speed) also closes gaps in slow regions.
 
 use crate::math::Vector;
-use crate::neighbours::Neighbours;
-use crate::particles::{Particles, FLUID};
 
-/// Set the shifting direction -A h grad C of every owned fluid particle (dimensionless: the
-/// drift adds it times |v|max dt); `w_dx` is the kernel value at one particle spacing.
-pub fn shifting_direction(p: &mut Particles, nb: &Neighbours, a: f64, h: f64, w_dx: f64) {
-    let shift = p.shift.as_mut().expect("shift field");
-    for i in 0..p.n_owned {
-        if p.kind[i] != FLUID {
-            continue;
-        }
-        let mut grad_c = Vector::zeros();
-        for (j, w, f) in nb.pairs_of(i) {
-            let tensile = 1.0 + 0.2 * (w / w_dx).powi(4);
-            grad_c += (p.pos[i] - p.pos[j]) * (f * tensile / p.n[j]);
-        }
-        shift[i] = grad_c * (-a * h);
+/// The shifting direction -A h grad C of a fluid particle (dimensionless: the drift adds it
+/// times |v|max dt), summed in `physics::pair_terms`.
+#[derive(Debug, Clone, Copy)]
+pub struct Shifting {
+    /// Strength A (1).
+    pub a: f64,
+    /// Smoothing length h (m).
+    pub h: f64,
+    /// Kernel value at one particle spacing, W(dx).
+    pub w_dx: f64,
+}
+
+impl Shifting {
+    /// Pair (i, j)'s part of grad C_i: (1/n_j)(1 + 0.2 (W_ij/W(dx))^4) F_ij r_ij.
+    #[inline(always)]
+    pub fn pair(&self, r: Vector, w: f64, f: f64, n_j: f64) -> Vector {
+        let tensile = 1.0 + 0.2 * (w / self.w_dx).powi(4);
+        r * (f * tensile / n_j)
+    }
+
+    /// The shifting direction -A h grad C from the summed grad C.
+    #[inline]
+    pub fn direction(&self, grad_c: Vector) -> Vector {
+        grad_c * (-self.a * self.h)
     }
 }

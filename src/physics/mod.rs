@@ -6,6 +6,7 @@ pub mod cleary1999_conduction;
 pub mod density;
 pub mod lind2012_shifting;
 pub mod momentum;
+pub mod pair_terms;
 pub mod timestep;
 
 use crate::math::Vector;

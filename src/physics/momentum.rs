@@ -1,50 +1,93 @@
-//! Momentum equation terms in number-density form (Hu & Adams 2006; eqs. 11, 12, 16).
-//! Each adds to the acceleration of the owned fluid particles.
+//! Momentum equation terms in number-density form (Hu & Adams 2006; eqs. 11, 12, 16). The pair
+//! terms are summed in `physics::pair_terms`; each adds to the acceleration of the owned fluid
+//! particles.
 
-use crate::neighbours::Neighbours;
+use crate::math::Vector;
 use crate::particles::{Particles, FLUID};
 use crate::physics::{eta2, BodyForce, Hydrostatic};
 
 /// Pressure force a_i = -(1/m) sum_j (p_i/n_i^2 + p_j/n_j^2) grad_i W_ij (eq. 11); with a
 /// hydrostatic split, of p' = p - p_h(y) instead of p.
-pub fn pressure_force(p: &mut Particles, nb: &Neighbours, mass: f64, split: Option<&Hydrostatic>) {
-    let pr = p.p.as_ref().expect("pressure field");
-    let acc = p.acc.as_mut().expect("acceleration field");
-    let pos = &p.pos;
-    // p/n^2 of every particle (halo included) once, not once per pair.
-    let q: Vec<f64> = (0..pos.len()).map(|j| split.map_or(pr[j], |s| pr[j] - s.pressure(pos[j].y)) / (p.n[j] * p.n[j])).collect();
-    for i in 0..p.n_owned {
-        if p.kind[i] != FLUID {
-            continue;
-        }
-        let mut a = crate::math::Vector::zeros();
-        for (j, _, f) in nb.pairs_of(i) {
-            let grad = (pos[i] - pos[j]) * f;
-            a -= grad * (q[i] + q[j]);
-        }
-        acc[i] += a / mass;
+#[derive(Debug, Clone, Copy)]
+pub struct PressureForce {
+    /// Particle mass (kg per unit depth).
+    pub mass: f64,
+    /// Hydrostatic split, if the case makes one.
+    pub split: Option<Hydrostatic>,
+}
+
+impl PressureForce {
+    /// q = p/n^2 (p'/n^2 with the split) of every particle, halo included: once per particle,
+    /// not once per pair.
+    pub fn p_over_n2(&self, p: &Particles) -> Vec<f64> {
+        let pr = p.p.as_ref().expect("pressure field");
+        (0..p.len()).map(|j| self.split.map_or(pr[j], |s| pr[j] - s.pressure(p.pos[j].y)) / (p.n[j] * p.n[j])).collect()
+    }
+
+    /// Pair (i, j)'s part of m a_i: -(q_i + q_j) F_ij r_ij.
+    #[inline(always)]
+    pub fn pair(r: Vector, f: f64, q_i: f64, q_j: f64) -> Vector {
+        -((r * f) * (q_i + q_j))
     }
 }
 
 /// Viscous force a_i = (1/m) sum_j mu_ij/(n_i n_j) (r_ij . grad_i W_ij)/(|r_ij|^2 + eta^2) v_ij
 /// with mu_ij = 2 mu for one fluid (Morris, Fox & Zhu 1997; eq. 12). Wall particles carry the
 /// mirrored no-slip velocity.
-pub fn viscous_force(p: &mut Particles, nb: &Neighbours, mass: f64, mu: f64, h: f64) {
-    let acc = p.acc.as_mut().expect("acceleration field");
-    let vel = p.vel.as_ref().expect("velocity field");
-    let mu_ij = 2.0 * mu;
-    let e2 = eta2(h);
-    for i in 0..p.n_owned {
-        if p.kind[i] != FLUID {
-            continue;
-        }
-        let mut a = crate::math::Vector::zeros();
-        for (j, _, f) in nb.pairs_of(i) {
-            let d2 = (p.pos[i] - p.pos[j]).norm_squared();
-            let c = d2 * f / (d2 + e2) / (p.n[i] * p.n[j]);
-            a += (vel[i] - vel[j]) * (mu_ij * c);
-        }
-        acc[i] += a / mass;
+#[derive(Debug, Clone, Copy)]
+pub struct ViscousForce {
+    /// Particle mass (kg per unit depth).
+    pub mass: f64,
+    /// mu_ij = 2 mu (Pa s), with the lattice Laplacian scale.
+    pub mu_ij: f64,
+    /// eta^2 (m^2).
+    pub e2: f64,
+}
+
+impl ViscousForce {
+    /// The force of dynamic viscosity `mu` (Pa s) at smoothing length `h` (m).
+    pub fn new(mass: f64, mu: f64, h: f64) -> Self {
+        Self { mass, mu_ij: 2.0 * mu, e2: eta2(h) }
+    }
+
+    /// Pair (i, j)'s part of m a_i, from |r_ij|^2 = `d2` and v_ij = `v_ij`.
+    #[inline(always)]
+    pub fn pair(&self, d2: f64, f: f64, n_i: f64, n_j: f64, v_ij: Vector) -> Vector {
+        let c = d2 * f / (d2 + self.e2) / (n_i * n_j);
+        v_ij * (self.mu_ij * c)
+    }
+}
+
+/// Artificial viscosity of Monaghan (1992): a_i = -sum_j m Pi_ij grad_i W_ij with
+/// Pi_ij = -alpha c0 h mu_ij / rho_ij, mu_ij = v_ij . r_ij/(|r_ij|^2 + eta^2), for approaching
+/// pairs only (v_ij . r_ij < 0), and rho_ij the mean of the pair's densities. It damps the
+/// sound waves and particle-scale noise an inviscid weakly compressible fluid otherwise keeps;
+/// pairwise antisymmetric, so momentum is conserved.
+#[derive(Debug, Clone, Copy)]
+pub struct ArtificialViscosity {
+    /// Particle mass (kg per unit depth).
+    pub mass: f64,
+    /// alpha c0 h (m^2/s).
+    pub coef: f64,
+    /// eta^2 (m^2).
+    pub e2: f64,
+}
+
+impl ArtificialViscosity {
+    /// Strength `alpha` at sound speed `c0` (m/s) and smoothing length `h` (m).
+    pub fn new(mass: f64, alpha: f64, c0: f64, h: f64) -> Self {
+        Self { mass, coef: alpha * c0 * h, e2: eta2(h) }
+    }
+
+    /// Pair (i, j)'s part of a_i, for an approaching pair; `None` for a receding one.
+    #[inline(always)]
+    pub fn pair(&self, r: Vector, d2: f64, f: f64, n_i: f64, n_j: f64, v_ij: Vector) -> Option<Vector> {
+        let vr = v_ij.dot(&r);
+        (vr < 0.0).then(|| {
+            let rho_ij = 0.5 * self.mass * (n_i + n_j);
+            let mu = vr / (d2 + self.e2);
+            r * (f * self.coef * mu / rho_ij)
+        })
     }
 }
 
@@ -59,32 +102,5 @@ pub fn body_force(p: &mut Particles, body: &BodyForce, mass: f64, split: Option<
         let t = p.temp.as_ref().map_or(0.0, |t| t[i]);
         let carried = split.map_or(0.0, |s| s.density(p.pos[i].y) / (mass * p.n[i]));
         acc[i] += body.at(t) * (1.0 - carried);
-    }
-}
-
-/// Artificial viscosity of Monaghan (1992): a_i = -sum_j m Pi_ij grad_i W_ij with
-/// Pi_ij = -alpha c0 h mu_ij / rho_ij, mu_ij = v_ij . r_ij/(|r_ij|^2 + eta^2), for approaching
-/// pairs only (v_ij . r_ij < 0), and rho_ij the mean of the pair's densities. It damps the
-/// sound waves and particle-scale noise an inviscid weakly compressible fluid otherwise keeps;
-/// pairwise antisymmetric, so momentum is conserved.
-pub fn artificial_viscosity(p: &mut Particles, nb: &Neighbours, mass: f64, alpha: f64, c0: f64, h: f64) {
-    let acc = p.acc.as_mut().expect("acceleration field");
-    let vel = p.vel.as_ref().expect("velocity field");
-    let (e2, coef) = (eta2(h), alpha * c0 * h);
-    for i in 0..p.n_owned {
-        if p.kind[i] != FLUID {
-            continue;
-        }
-        let mut a = crate::math::Vector::zeros();
-        for (j, _, f) in nb.pairs_of(i) {
-            let r = p.pos[i] - p.pos[j];
-            let vr = (vel[i] - vel[j]).dot(&r);
-            if vr < 0.0 {
-                let rho_ij = 0.5 * mass * (p.n[i] + p.n[j]);
-                let mu = vr / (r.norm_squared() + e2);
-                a += r * (f * coef * mu / rho_ij);
-            }
-        }
-        acc[i] += a;
     }
 }

@@ -1,0 +1,130 @@
+//! Every pair term a case calls for, summed in one pass over each owned fluid particle's
+//! neighbours: the pair's separation, distance and kernel values and the neighbour's fields
+//! are loaded once for all of them instead of once per term. Each term keeps its own sum,
+//! in neighbour-list order, so the result is that of summing the terms one after another.
+
+use crate::exact_sum::ExactSum;
+use crate::kernel::Kernel;
+use crate::math::Vector;
+use crate::neighbours::Neighbours;
+use crate::particles::{Field, Particles, FLUID};
+use crate::physics::cleary1999_conduction::Conduction;
+use crate::physics::lind2012_shifting::Shifting;
+use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
+
+/// The pair terms of a case; a term the case does not call for is `None`.
+#[derive(Debug, Clone, Default)]
+pub struct PairTerms {
+    /// Particle shifting direction (writes `Shift`).
+    pub shifting: Option<Shifting>,
+    /// Pressure force (adds to `Acceleration`).
+    pub pressure: Option<PressureForce>,
+    /// Viscous force (adds to `Acceleration`).
+    pub viscous: Option<ViscousForce>,
+    /// Artificial viscosity (adds to `Acceleration`).
+    pub artificial_viscosity: Option<ArtificialViscosity>,
+    /// Heat conduction (adds to `EnergyRate`).
+    pub conduction: Option<Conduction>,
+}
+
+impl PairTerms {
+    /// Names of the terms present, in the order their sums are applied.
+    pub fn effects(&self) -> Vec<&'static str> {
+        [
+            (self.shifting.is_some(), "particle_shifting"),
+            (self.pressure.is_some(), "pressure_force"),
+            (self.viscous.is_some(), "viscous_force"),
+            (self.artificial_viscosity.is_some(), "artificial_viscosity"),
+            (self.conduction.is_some(), "heat_conduction"),
+        ]
+        .into_iter()
+        .filter_map(|(on, name)| on.then_some(name))
+        .collect()
+    }
+
+    /// Fields of neighbours the terms read.
+    pub fn reads(&self) -> Vec<Field> {
+        let mut f = vec![Field::NumberDensity];
+        if self.pressure.is_some() {
+            f.push(Field::Pressure);
+        }
+        if self.viscous.is_some() || self.artificial_viscosity.is_some() {
+            f.push(Field::Velocity);
+        }
+        if self.conduction.is_some() {
+            f.extend([Field::Temperature, Field::Conductivity]);
+        }
+        f
+    }
+
+    /// Fields the terms write on owned particles.
+    pub fn writes(&self) -> Vec<Field> {
+        let mut f = Vec::new();
+        if self.shifting.is_some() {
+            f.push(Field::Shift);
+        }
+        if self.pressure.is_some() || self.viscous.is_some() || self.artificial_viscosity.is_some() {
+            f.push(Field::Acceleration);
+        }
+        if self.conduction.is_some() {
+            f.push(Field::EnergyRate);
+        }
+        f
+    }
+
+    /// Sum every term over the pairs of each owned fluid particle: set the shifting
+    /// direction, add the forces to the acceleration and the heating to dU/dt, and add each
+    /// isothermal wall group's heat flow into the fluid to `wall_heat`.
+    pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum]) {
+        let q = self.pressure.as_ref().map(|pf| pf.p_over_n2(p));
+        let Particles { n_owned, kind, pos, vel, acc, n, temp, energy_rate, shift, conductivity, .. } = p;
+        // A field a present term needs is present; the empty slice is never indexed.
+        let (vel, temp) = (vel.as_deref().unwrap_or(&[]), temp.as_deref().unwrap_or(&[]));
+        let cond = conductivity.as_deref();
+        for i in 0..*n_owned {
+            if kind[i] != FLUID {
+                continue;
+            }
+            let (mut grad_c, mut a_p, mut a_v, mut a_av, mut heat) = (Vector::zeros(), Vector::zeros(), Vector::zeros(), Vector::zeros(), 0.0);
+            for (j, w, f) in nb.pairs_of(i) {
+                let r = pos[i] - pos[j];
+                let d2 = r.norm_squared();
+                if let Some(s) = &self.shifting {
+                    grad_c += s.pair(r, w, f, n[j]);
+                }
+                if let Some(q) = &q {
+                    a_p += PressureForce::pair(r, f, q[i], q[j]);
+                }
+                if let Some(v) = &self.viscous {
+                    a_v += v.pair(d2, f, n[i], n[j], vel[i] - vel[j]);
+                }
+                if let Some(av) = &self.artificial_viscosity {
+                    if let Some(a) = av.pair(r, d2, f, n[i], n[j], vel[i] - vel[j]) {
+                        a_av += a;
+                    }
+                }
+                if let Some(c) = &self.conduction {
+                    c.add_pair(&mut heat, wall_heat, kind[j], c.k_ij(cond, i, j), temp[i] - temp[j], d2, f, n[i], n[j]);
+                }
+            }
+            if let Some(s) = &self.shifting {
+                shift.as_mut().expect("shift field")[i] = s.direction(grad_c);
+            }
+            if let Some(acc) = acc {
+                if let Some(pf) = &self.pressure {
+                    acc[i] += a_p / pf.mass;
+                }
+                if let Some(v) = &self.viscous {
+                    acc[i] += a_v / v.mass;
+                }
+                if self.artificial_viscosity.is_some() {
+                    acc[i] += a_av;
+                }
+            }
+            if let Some(c) = &self.conduction {
+                c.add_mirror_pairs(kernel, &mut heat, nb, i, pos, kind, n, temp, cond);
+                energy_rate.as_mut().expect("energy rate field")[i] += heat / c.mass;
+            }
+        }
+    }
+}
