@@ -143,20 +143,36 @@ pub struct LidDrivenErrors {
     pub l2_v: f64,
 }
 
+/// The centre-line velocities at Ghia's interior points of a square cavity of size `size`, in
+/// units of the lid speed `lid`: u/U at Ghia's y on x = size/2, and v/U at Ghia's x on
+/// y = size/2. Averaging these over time gives the mean profiles of a flow that fluctuates.
+pub fn ghia_profiles<K: Kernel>(kernel: &K, pos: &[Vector], vel: &[Vector], size: f64, lid: f64) -> (Vec<f64>, Vec<f64>) {
+    let lines = CentreLines::new(kernel, pos, vel, size, size);
+    let sample = |table: &[(f64, f64)], f: &dyn Fn(f64) -> f64| -> Vec<f64> { ghia_interior(table).map(|(s, _)| f(s * size) / lid).collect() };
+    (sample(&GHIA_RE100_U, &|y| lines.u_at(y)), sample(&GHIA_RE100_V, &|x| lines.v_at(x)))
+}
+
+/// Ghia's points strictly inside the cavity (the walls' values are boundary conditions).
+fn ghia_interior(table: &[(f64, f64)]) -> impl Iterator<Item = &(f64, f64)> {
+    table.iter().filter(|(s, _)| *s > 0.0 && *s < 1.0)
+}
+
+/// RMS differences of `ghia_profiles` (u, v) from Ghia's Re = 100 table.
+pub fn ghia_errors(u: &[f64], v: &[f64]) -> (f64, f64) {
+    let rms = |table: &[(f64, f64)], got: &[f64]| -> f64 {
+        let want: Vec<f64> = ghia_interior(table).map(|(_, w)| *w).collect();
+        (got.iter().zip(&want).map(|(g, w)| (g - w).powi(2)).sum::<f64>() / want.len() as f64).sqrt()
+    };
+    (rms(&GHIA_RE100_U, u), rms(&GHIA_RE100_V, v))
+}
+
 /// Compare a square lid-driven cavity of size `size`, lid speed `lid` and Reynolds number `re`
 /// with Ghia's Re = 100 table; `None` unless Re is 100 within 0.5%.
 pub fn lid_driven_errors<K: Kernel>(kernel: &K, pos: &[Vector], vel: &[Vector], size: f64, lid: f64, re: f64) -> Option<LidDrivenErrors> {
     if (re / 100.0 - 1.0).abs() > 5e-3 {
         return None;
     }
-    let lines = CentreLines::new(kernel, pos, vel, size, size);
-    let rms = |table: &[(f64, f64)], f: &dyn Fn(f64) -> f64| -> f64 {
-        let inner: Vec<&(f64, f64)> = table.iter().filter(|(s, _)| *s > 0.0 && *s < 1.0).collect();
-        (inner.iter().map(|(s, want)| (f(s * size) / lid - want).powi(2)).sum::<f64>() / inner.len() as f64).sqrt()
-    };
-    Some(LidDrivenErrors {
-        reynolds: re,
-        l2_u: rms(&GHIA_RE100_U, &|y| lines.u_at(y)),
-        l2_v: rms(&GHIA_RE100_V, &|x| lines.v_at(x)),
-    })
+    let (u, v) = ghia_profiles(kernel, pos, vel, size, lid);
+    let (l2_u, l2_v) = ghia_errors(&u, &v);
+    Some(LidDrivenErrors { reynolds: re, l2_u, l2_v })
 }

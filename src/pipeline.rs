@@ -243,12 +243,12 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
     let mut terms = PairTerms::default();
     if prm.shifting > 0.0 {
         let w_dx = crate::with_kernel!(prm.kernel, prm.h, k => crate::kernel::Kernel::w(&k, prm.dx));
-        terms.shifting = Some(Shifting { a: prm.shifting, h: prm.h, w_dx });
+        terms.shifting = Some(Shifting { a: prm.shifting, h: prm.h, inv_w_dx: 1.0 / w_dx });
     }
     if prm.flow {
         terms.pressure = Some(PressureForce { mass: prm.mass, split: prm.hydrostatic_split() });
         if prm.mu > 0.0 {
-            terms.viscous = Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale, prm.h));
+            terms.viscous = Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale));
         }
         if prm.artificial_viscosity > 0.0 {
             terms.artificial_viscosity = Some(ArtificialViscosity::new(prm.mass, prm.artificial_viscosity, prm.c0, prm.h));

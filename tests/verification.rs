@@ -190,8 +190,11 @@ fn poiseuille_start_up_converges_to_the_series_solution() {
     }
 }
 
-/// The lid-driven cavity at Re = 100 run to steady state: RMS centre-line errors against Ghia,
-/// Ghia & Shin (1982), in lid-speed units.
+/// The lid-driven cavity at Re = 100 run to steady state (or its end time), then the
+/// centre-line velocities at Ghia's points averaged over 5 s (20 samples): RMS errors against
+/// Ghia, Ghia & Shin (1982), in lid-speed units. The particles' noise makes the instantaneous
+/// errors at 40 x 40 wander between about 0.006 and 0.023 from one second to the next, so a
+/// single snapshot would say more about when it was taken than about the scheme.
 fn lid_driven_errors(nx: usize) -> (f64, f64) {
     let prm = shipped("lid_driven_re100.toml", &[format!("resolution.nx={nx}")]);
     let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
@@ -199,16 +202,30 @@ fn lid_driven_errors(nx: usize) -> (f64, f64) {
         s.advance().unwrap();
     }
     println!("nx = {nx}: steady {} at t = {}", s.is_steady(), s.time);
-    let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
-    let pos: Vec<_> = fluid.iter().map(|&i| s.p.pos[i]).collect();
-    let vel: Vec<_> = fluid.iter().map(|&i| s.p.vel.as_ref().expect("velocity")[i]).collect();
     let k = WendlandC2::new(prm.h);
-    let e = thermosph::benchmark::lid_driven_errors(&k, &pos, &vel, 1.0, 1.0, 1.0 / prm.nu).expect("Re = 100");
-    (e.l2_u, e.l2_v)
+    let (samples, every, start) = (20, 0.25, s.time);
+    let (mut u, mut v) = (Vec::new(), Vec::new());
+    for n in 1..=samples {
+        while s.time < start + n as f64 * every {
+            s.advance().unwrap();
+        }
+        let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
+        let pos: Vec<_> = fluid.iter().map(|&i| s.p.pos[i]).collect();
+        let vel: Vec<_> = fluid.iter().map(|&i| s.p.vel.as_ref().expect("velocity")[i]).collect();
+        let (un, vn) = thermosph::benchmark::ghia_profiles(&k, &pos, &vel, 1.0, 1.0);
+        let add = |sum: &mut Vec<f64>, x: Vec<f64>| {
+            sum.resize(x.len(), 0.0);
+            sum.iter_mut().zip(x).for_each(|(s, x)| *s += x / samples as f64);
+        };
+        add(&mut u, un);
+        add(&mut v, vn);
+    }
+    thermosph::benchmark::ghia_errors(&u, &v)
 }
 
-/// The coarse run (20 x 20) still fluctuates by more than the steady tolerance at its end time;
-/// measured at 20, 30, 40, 50: u errors 0.028, 0.020, 0.013, 0.010 (order about 1.2).
+/// Averaged errors measured: (u, v) 0.040 / 0.011 at 20 x 20 and 0.0065 / 0.0024 at 40 x 40
+/// (the code before the fused pair terms, which differs at round-off: 0.039 / 0.018 and
+/// 0.0083 / 0.0027).
 #[test]
 fn lid_driven_cavity_converges_to_ghia() {
     let e: Vec<(f64, f64)> = [20, 40].iter().map(|&nx| lid_driven_errors(nx)).collect();
@@ -216,7 +233,7 @@ fn lid_driven_cavity_converges_to_ghia() {
     for (k, name) in [(0, "u"), (1, "v")] {
         let pick = |p: &(f64, f64)| if k == 0 { p.0 } else { p.1 };
         let order = (pick(&e[0]) / pick(&e[1])).log2();
-        assert!(pick(&e[1]) < 0.015, "{name} error {} at nx = 40", pick(&e[1]));
+        assert!(pick(&e[1]) < 0.01, "{name} error {} at nx = 40", pick(&e[1]));
         assert!(order > 0.8, "{name} error order {order}: {e:?}");
     }
 }

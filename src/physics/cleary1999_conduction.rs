@@ -20,7 +20,7 @@ use crate::math::Vector;
 use crate::neighbours::Neighbours;
 use crate::params::WallGroup;
 use crate::particles::{Kind, FLUID};
-use crate::physics::eta2;
+use crate::physics::{eta2, laplacian_factor};
 
 /// What a neighbour of a fluid particle is to conduction.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,23 +79,17 @@ impl Conduction {
         }
     }
 
-    /// Eq. 14's pair term k_ij (T_i - T_j) F_ij |r_ij|^2/((|r_ij|^2 + eta^2) n_i n_j), from
-    /// T_i - T_j = `t_ij` and |r_ij|^2 = `d2`.
-    #[inline(always)]
-    fn term(&self, k_ij: f64, t_ij: f64, d2: f64, f: f64, n_i: f64, n_j: f64) -> f64 {
-        k_ij * t_ij * d2 * f / ((d2 + self.e2) * n_i * n_j)
-    }
-
-    /// Add pair (i, j)'s part of m dU_i/dt to `q`, and to `wall_heat` of j's group where j is
-    /// an isothermal wall particle; `kind_j` is j's kind.
+    /// Add pair (i, j)'s part of m dU_i/dt, k_ij (T_i - T_j) `lap`/(n_i n_j) with the pair's
+    /// `laplacian_factor` and 1/(n_i n_j) = `inv_nn`, to `q`, and to `wall_heat` of j's group
+    /// where j is an isothermal wall particle; `kind_j` is j's kind.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub fn add_pair(&self, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, k_ij: f64, t_ij: f64, d2: f64, f: f64, n_i: f64, n_j: f64) {
+    pub fn add_pair(&self, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, k_ij: f64, t_ij: f64, lap: f64, inv_nn: f64) {
         let partner = self.partner[kind_j as usize];
         if partner == Partner::Mirrored {
             return;
         }
-        let term = self.term(k_ij, t_ij, d2, f, n_i, n_j);
+        let term = k_ij * t_ij * lap * inv_nn;
         *q += term;
         if let Partner::Isothermal(g) = partner {
             wall_heat[g].add(term);
@@ -120,7 +114,7 @@ impl Conduction {
                     continue;
                 }
                 let f = kernel.w_and_f(d2.sqrt()).1;
-                *q += self.term(self.k_ij(c, i, j), temp[i] - temp[j], d2, f, n[i], n[j]);
+                *q += self.k_ij(c, i, j) * (temp[i] - temp[j]) * laplacian_factor(d2, f, self.e2) * ((1.0 / n[i]) * (1.0 / n[j]));
             }
         }
     }

@@ -16,16 +16,17 @@ pub struct Shifting {
     pub a: f64,
     /// Smoothing length h (m).
     pub h: f64,
-    /// Kernel value at one particle spacing, W(dx).
-    pub w_dx: f64,
+    /// 1/W(dx), the inverse kernel value at one particle spacing (m^d).
+    pub inv_w_dx: f64,
 }
 
 impl Shifting {
-    /// Pair (i, j)'s part of grad C_i: (1/n_j)(1 + 0.2 (W_ij/W(dx))^4) F_ij r_ij.
+    /// Pair (i, j)'s part of grad C_i: (1/n_j)(1 + 0.2 (W_ij/W(dx))^4) F_ij r_ij, from
+    /// 1/n_j = `inv_n_j`.
     #[inline(always)]
-    pub fn pair(&self, r: Vector, w: f64, f: f64, n_j: f64) -> Vector {
-        let tensile = 1.0 + 0.2 * (w / self.w_dx).powi(4);
-        r * (f * tensile / n_j)
+    pub fn pair(&self, r: Vector, w: f64, f: f64, inv_n_j: f64) -> Vector {
+        let tensile = 1.0 + 0.2 * (w * self.inv_w_dx).powi(4);
+        r * (f * tensile * inv_n_j)
     }
 
     /// The shifting direction -A h grad C from the summed grad C.

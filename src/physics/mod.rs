@@ -166,6 +166,13 @@ pub fn eta2(h: f64) -> f64 {
     0.01 * h * h
 }
 
+/// The pair factor (r_ij . grad_i W_ij)/(|r_ij|^2 + eta^2) = F_ij |r_ij|^2/(|r_ij|^2 + eta^2) of
+/// the second-derivative sums (eqs. 12 and 14), from |r_ij|^2 = `d2` and eta^2 = `e2`.
+#[inline(always)]
+pub fn laplacian_factor(d2: f64, f: f64, e2: f64) -> f64 {
+    d2 * f / (d2 + e2)
+}
+
 #[cfg(test)]
 mod tests {
     use super::Hydrostatic;

@@ -40,21 +40,19 @@ pub struct ViscousForce {
     pub mass: f64,
     /// mu_ij = 2 mu (Pa s), with the lattice Laplacian scale.
     pub mu_ij: f64,
-    /// eta^2 (m^2).
-    pub e2: f64,
 }
 
 impl ViscousForce {
-    /// The force of dynamic viscosity `mu` (Pa s) at smoothing length `h` (m).
-    pub fn new(mass: f64, mu: f64, h: f64) -> Self {
-        Self { mass, mu_ij: 2.0 * mu, e2: eta2(h) }
+    /// The force of dynamic viscosity `mu` (Pa s).
+    pub fn new(mass: f64, mu: f64) -> Self {
+        Self { mass, mu_ij: 2.0 * mu }
     }
 
-    /// Pair (i, j)'s part of m a_i, from |r_ij|^2 = `d2` and v_ij = `v_ij`.
+    /// Pair (i, j)'s part of m a_i, from the pair's `laplacian_factor`, 1/(n_i n_j) =
+    /// `inv_nn` and v_ij = `v_ij`.
     #[inline(always)]
-    pub fn pair(&self, d2: f64, f: f64, n_i: f64, n_j: f64, v_ij: Vector) -> Vector {
-        let c = d2 * f / (d2 + self.e2) / (n_i * n_j);
-        v_ij * (self.mu_ij * c)
+    pub fn pair(&self, lap: f64, inv_nn: f64, v_ij: Vector) -> Vector {
+        v_ij * (self.mu_ij * lap * inv_nn)
     }
 }
 

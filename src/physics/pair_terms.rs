@@ -11,6 +11,7 @@ use crate::particles::{Field, Particles, FLUID};
 use crate::physics::cleary1999_conduction::Conduction;
 use crate::physics::lind2012_shifting::Shifting;
 use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
+use crate::physics::{eta2, laplacian_factor};
 
 /// The pair terms of a case; a term the case does not call for is `None`.
 #[derive(Debug, Clone, Default)]
@@ -76,35 +77,38 @@ impl PairTerms {
     /// direction, add the forces to the acceleration and the heating to dU/dt, and add each
     /// isothermal wall group's heat flow into the fluid to `wall_heat`.
     pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum]) {
-        let q = self.pressure.as_ref().map(|pf| pf.p_over_n2(p));
-        let Particles { n_owned, kind, pos, vel, acc, n, temp, energy_rate, shift, conductivity, .. } = p;
-        // A field a present term needs is present; the empty slice is never indexed.
-        let (vel, temp) = (vel.as_deref().unwrap_or(&[]), temp.as_deref().unwrap_or(&[]));
+        let gathered = self.gather(p);
+        let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
+        let e2 = eta2(kernel.h());
+        let Particles { n_owned, kind, pos, acc, n, temp, energy_rate, shift, conductivity, .. } = p;
         let cond = conductivity.as_deref();
         for i in 0..*n_owned {
             if kind[i] != FLUID {
                 continue;
             }
+            let me = &gathered[i];
             let (mut grad_c, mut a_p, mut a_v, mut a_av, mut heat) = (Vector::zeros(), Vector::zeros(), Vector::zeros(), Vector::zeros(), 0.0);
             for (j, w, f) in nb.pairs_of(i) {
-                let r = pos[i] - pos[j];
+                let other = &gathered[j];
+                let r = me.x - other.x;
                 let d2 = r.norm_squared();
+                let (lap, inv_nn) = if second_derivatives { (laplacian_factor(d2, f, e2), me.inv_n * other.inv_n) } else { (0.0, 0.0) };
                 if let Some(s) = &self.shifting {
-                    grad_c += s.pair(r, w, f, n[j]);
+                    grad_c += s.pair(r, w, f, other.inv_n);
                 }
-                if let Some(q) = &q {
-                    a_p += PressureForce::pair(r, f, q[i], q[j]);
+                if self.pressure.is_some() {
+                    a_p += PressureForce::pair(r, f, me.q, other.q);
                 }
                 if let Some(v) = &self.viscous {
-                    a_v += v.pair(d2, f, n[i], n[j], vel[i] - vel[j]);
+                    a_v += v.pair(lap, inv_nn, me.v - other.v);
                 }
                 if let Some(av) = &self.artificial_viscosity {
-                    if let Some(a) = av.pair(r, d2, f, n[i], n[j], vel[i] - vel[j]) {
+                    if let Some(a) = av.pair(r, d2, f, me.n, other.n, me.v - other.v) {
                         a_av += a;
                     }
                 }
                 if let Some(c) = &self.conduction {
-                    c.add_pair(&mut heat, wall_heat, kind[j], c.k_ij(cond, i, j), temp[i] - temp[j], d2, f, n[i], n[j]);
+                    c.add_pair(&mut heat, wall_heat, kind[j], c.k_ij(cond, i, j), me.t - other.t, lap, inv_nn);
                 }
             }
             if let Some(s) = &self.shifting {
@@ -122,9 +126,44 @@ impl PairTerms {
                 }
             }
             if let Some(c) = &self.conduction {
-                c.add_mirror_pairs(kernel, &mut heat, nb, i, pos, kind, n, temp, cond);
+                c.add_mirror_pairs(kernel, &mut heat, nb, i, pos, kind, n, temp.as_deref().expect("temperature field"), cond);
                 energy_rate.as_mut().expect("energy rate field")[i] += heat / c.mass;
             }
         }
     }
+
+    /// The fields the terms read of every particle (halo included), one record each.
+    fn gather(&self, p: &Particles) -> Vec<Gathered> {
+        let q = self.pressure.as_ref().map(|pf| pf.p_over_n2(p));
+        (0..p.len())
+            .map(|j| Gathered {
+                x: p.pos[j],
+                v: p.vel.as_ref().map_or(Vector::zeros(), |v| v[j]),
+                n: p.n[j],
+                // 1/n once per particle, so that no pair term divides by n.
+                inv_n: 1.0 / p.n[j],
+                q: q.as_ref().map_or(0.0, |q| q[j]),
+                t: p.temp.as_ref().map_or(0.0, |t| t[j]),
+            })
+            .collect()
+    }
+}
+
+/// What the pair terms read of a particle, in one cache line, so that a pair loads one record
+/// of its neighbour rather than a value from each field.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+struct Gathered {
+    /// Position (m).
+    x: Vector,
+    /// Velocity (m/s); zero without flow.
+    v: Vector,
+    /// Number density n (1/m^d).
+    n: f64,
+    /// 1/n (m^d).
+    inv_n: f64,
+    /// p/n^2 of the pressure force (or p'/n^2 with a hydrostatic split); zero without it.
+    q: f64,
+    /// Temperature (K); zero without heat.
+    t: f64,
 }
