@@ -111,6 +111,10 @@ pub struct Solver<D: Domain> {
     pub rebalances: u64,
 }
 
+/// Steps between re-sorting the owned particles into cell order (storage order only: results
+/// do not depend on it).
+const CELL_ORDER_STEPS: u64 = 10;
+
 /// Re-cut the strips when the fullest rank holds more than this fraction above the mean.
 pub const REBALANCE_ABOVE: f64 = 0.02;
 
@@ -243,9 +247,10 @@ impl<D: Domain> Solver<D> {
         let fixed = !self.prm.flow && self.nb.is_built();
         if !fixed {
             let t = Instant::now();
-            // Moving particles are kept in cell order for the neighbour search and the pair
-            // loops; the halo is dropped first, since the exchange places its copies.
-            if self.prm.flow {
+            // Moving particles are put back in cell order every few steps, for the neighbour
+            // search and the pair loops (they move a fraction of a cell per step); the halo is
+            // dropped first, since the exchange places its copies.
+            if self.prm.flow && self.step % CELL_ORDER_STEPS == 0 {
                 self.p.drop_halo();
                 let order = crate::neighbours::cell_order(&self.p.pos, &self.p.gid, self.prm.origin(), self.prm.support);
                 self.p.permute(&order);

@@ -25,7 +25,8 @@ pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params
         .collect();
     for i in 0..p.n_owned {
         if p.kind[i] == FLUID {
-            let ni = nb.pairs_of(i).map(|(j, w, _)| if p.kind[j] == FLUID { w } else { w * weight[j] }).sum();
+            // A fluid neighbour's weight is exactly one, so w * 1 adds w itself.
+            let ni = nb.pairs_of(i).map(|(j, w, _)| w * weight[j]).sum();
             p.n[i] = ni;
         }
     }
