@@ -343,3 +343,65 @@ fn hydrostatic_tank_stays_at_rest_and_layered() {
     assert!(speed < 5e-3, "spurious speed {speed} sqrt(g H)");
     assert!(moved < 0.05, "particles moved {moved} spacings from their rows");
 }
+
+/// The pair terms summed in one pass give bitwise what each term gives alone, applied one after
+/// another in the same order: no term reads or disturbs another's sum. Disordered particles with
+/// their own velocity, temperature, number density and pressure, near isothermal walls and
+/// mirrored adiabatic ones, with every term present.
+#[test]
+fn pair_terms_in_one_pass_equal_each_term_alone() {
+    use thermosph::exact_sum::ExactSum;
+    use thermosph::neighbours::Neighbours;
+    use thermosph::physics::cleary1999_conduction::Conduction;
+    use thermosph::physics::lind2012_shifting::Shifting;
+    use thermosph::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
+    use thermosph::physics::pair_terms::PairTerms;
+    let text = std::fs::read_to_string(format!("{}/cases/cavity_ra1e5_boussinesq.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let overrides = vec!["resolution.nx=16".to_string()];
+    let prm = params::derive(&case::parse(&text, &overrides).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
+    let mut p = initial_particles(&prm);
+    for i in 0..p.len() {
+        let k = 8 * i as u64;
+        if p.kind[i] == FLUID {
+            p.pos[i] += Vector::new(noise(k), noise(k + 1)) * (0.1 * prm.dx);
+        }
+        p.vel.as_mut().unwrap()[i] = Vector::new(noise(k + 2), noise(k + 3));
+        p.temp.as_mut().unwrap()[i] = prm.t_ref + noise(k + 4);
+        p.n[i] = prm.n0 * (1.0 + 0.01 * noise(k + 5));
+        p.p.as_mut().unwrap()[i] = noise(k + 6);
+    }
+    let kernel = WendlandC2::new(prm.h);
+    let nb = Neighbours::build(&kernel, &p.pos, &p.gid, p.len(), prm.origin());
+    let all = PairTerms {
+        shifting: Some(Shifting { a: 0.5, h: prm.h, inv_w_dx: 1.0 / kernel.w(prm.dx) }),
+        pressure: Some(PressureForce { mass: prm.mass, split: None }),
+        viscous: Some(ViscousForce::new(prm.mass, prm.mu)),
+        artificial_viscosity: Some(ArtificialViscosity::new(prm.mass, 0.1, prm.c0, prm.h)),
+        conduction: Some(Conduction::new(prm.mass, prm.k, prm.laplacian_scale, prm.h, prm.support, &prm.walls, true)),
+    };
+    let alone = [
+        PairTerms { shifting: all.shifting, ..Default::default() },
+        PairTerms { pressure: all.pressure, ..Default::default() },
+        PairTerms { viscous: all.viscous, ..Default::default() },
+        PairTerms { artificial_viscosity: all.artificial_viscosity, ..Default::default() },
+        PairTerms { conduction: all.conduction.clone(), ..Default::default() },
+    ];
+    let evaluate = |terms: &[PairTerms]| {
+        let mut q = p.clone();
+        q.acc.as_mut().unwrap().iter_mut().for_each(|a| *a = Vector::zeros());
+        q.energy_rate.as_mut().unwrap().iter_mut().for_each(|r| *r = 0.0);
+        let mut heat = vec![ExactSum::new(1.0); prm.walls.len()];
+        terms.iter().for_each(|t| t.evaluate(&kernel, &mut q, &nb, &mut heat));
+        (q, heat.iter().map(|h| h.value()).collect::<Vec<f64>>())
+    };
+    let (one_pass, heat) = evaluate(std::slice::from_ref(&all));
+    let (in_turn, heat_in_turn) = evaluate(&alone);
+    assert!(one_pass.acc.as_ref().unwrap().iter().any(|a| a.norm() > 0.0) && heat.iter().any(|h| *h != 0.0), "no forces or heat");
+    let first_difference = |a: &[Vector], b: &[Vector]| a.iter().zip(b).position(|(x, y)| x != y);
+    for (name, a, b) in [("acceleration", &one_pass.acc, &in_turn.acc), ("shift", &one_pass.shift, &in_turn.shift)] {
+        assert_eq!(first_difference(a.as_ref().unwrap(), b.as_ref().unwrap()), None, "{name}: first particle that differs");
+    }
+    let rates = (one_pass.energy_rate.unwrap(), in_turn.energy_rate.unwrap());
+    assert_eq!(rates.0.iter().zip(&rates.1).position(|(x, y)| x != y), None, "dU/dt: first particle that differs");
+    assert_eq!(heat, heat_in_turn);
+}
