@@ -55,14 +55,16 @@ fn displacements(counts: &[i32]) -> Vec<i32> {
 }
 
 /// Send `per_rank[r]` to rank r, all ranks at once; returns what this rank received, in rank
-/// order (collective).
-pub fn all_to_all_words(comm: &SimpleCommunicator, per_rank: &[Vec<f64>]) -> Vec<f64> {
+/// order (collective). The blocks are freed once copied into the send buffer, so at most two
+/// copies of the data are held at a time.
+pub fn all_to_all_words(comm: &SimpleCommunicator, per_rank: Vec<Vec<f64>>) -> Vec<f64> {
     use mpi::datatype::{Partition, PartitionMut};
     let size = comm.size() as usize;
     let send_counts: Vec<i32> = per_rank.iter().map(|v| v.len() as i32).collect();
     let mut recv_counts = vec![0i32; size];
     comm.all_to_all_into(&send_counts[..], &mut recv_counts[..]);
     let send: Vec<f64> = per_rank.concat();
+    drop(per_rank);
     let mut recv = vec![0.0f64; recv_counts.iter().sum::<i32>() as usize];
     let (sd, rd) = (displacements(&send_counts), displacements(&recv_counts));
     let s = Partition::new(&send[..], &send_counts[..], &sd[..]);
@@ -367,7 +369,7 @@ impl Domain for MpiDomain {
             }
         }
         p.retain_owned(&keep);
-        p.push_packed(&all_to_all_words(&self.comm, &per), &fields);
+        p.push_packed(&all_to_all_words(&self.comm, per), &fields);
         p.n_owned = p.len();
         self.lo = if self.rank == 0 { f64::NEG_INFINITY } else { cuts[self.rank - 1] };
         self.hi = if self.rank + 1 == self.size { f64::INFINITY } else { cuts[self.rank] };

@@ -13,14 +13,13 @@ use crate::math::{Vector, DIM};
 /// `w` are longer than the pairs (`start` marks where they end).
 #[derive(Debug, Clone, Default)]
 pub struct Neighbours {
-    start: Vec<usize>,
+    start: Vec<u32>,
     list: Vec<u32>,
     w: Vec<f64>,
     f: Vec<f64>,
-    /// Scratch: cell of each particle, linear cell index, cell starts, fill cursors,
-    /// particles by cell.
-    cells: Vec<[i64; DIM]>,
-    linear: Vec<usize>,
+    /// Scratch: linear cell index of each particle, cell starts, fill cursors, particles by
+    /// cell.
+    linear: Vec<u32>,
     cell_start: Vec<usize>,
     fill: Vec<usize>,
     sorted: Vec<u32>,
@@ -32,13 +31,13 @@ impl Neighbours {
     /// Neighbours (indices into the particle arrays, self included) of owned particle `i`.
     #[inline]
     pub fn of(&self, i: usize) -> &[u32] {
-        &self.list[self.start[i]..self.start[i + 1]]
+        &self.list[self.start[i] as usize..self.start[i + 1] as usize]
     }
 
     /// Pair entries of owned particle `i`: (neighbour index, W_ij, F_ij); the self pair has r_ij = 0, so every F_ij r_ij term vanishes.
     #[inline]
     pub fn pairs_of(&self, i: usize) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
-        let r = self.start[i]..self.start[i + 1];
+        let r = self.start[i] as usize..self.start[i + 1] as usize;
         self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r]).map(|((&j, &w), &f)| (j as usize, w, f))
     }
 
@@ -63,10 +62,10 @@ impl Neighbours {
             self.start.resize(n_owned + 1, 0);
             return;
         }
-        self.cells.clear();
-        self.cells.extend(pos.iter().map(|x| std::array::from_fn(|d| ((x[d] - origin[d]) / radius).floor() as i64)));
+        // Cells are recomputed where needed rather than stored: it is cheaper than their memory.
+        let cell = |x: &Vector| -> [i64; DIM] { std::array::from_fn(|d| ((x[d] - origin[d]) / radius).floor() as i64) };
         let (mut lo, mut hi) = ([i64::MAX; DIM], [i64::MIN; DIM]);
-        for c in &self.cells {
+        for c in pos.iter().map(cell) {
             for d in 0..DIM {
                 lo[d] = lo[d].min(c[d]);
                 hi[d] = hi[d].max(c[d]);
@@ -84,11 +83,11 @@ impl Neighbours {
         let ncells: usize = extent.iter().product();
         // Counting sort by cell, then by global id inside each cell.
         self.linear.clear();
-        self.linear.extend(self.cells.iter().map(linear));
+        self.linear.extend(pos.iter().map(|x| linear(&cell(x)) as u32));
         self.cell_start.clear();
         self.cell_start.resize(ncells + 1, 0);
         for &l in &self.linear {
-            self.cell_start[l + 1] += 1;
+            self.cell_start[l as usize + 1] += 1;
         }
         for k in 0..ncells {
             self.cell_start[k + 1] += self.cell_start[k];
@@ -98,6 +97,7 @@ impl Neighbours {
         self.fill.clear();
         self.fill.extend_from_slice(&self.cell_start);
         for (i, &l) in self.linear.iter().enumerate() {
+            let l = l as usize;
             self.sorted[self.fill[l]] = i as u32;
             self.fill[l] += 1;
         }
@@ -112,11 +112,12 @@ impl Neighbours {
         let r2 = radius * radius;
         // Candidates are written unconditionally and kept by advancing `len` only when they lie
         // inside the support: no branch on the distance, which a random lattice makes
-        // unpredictable. The buffers grow ahead of `len` by at least a row of candidates.
+        // unpredictable. The buffers grow ahead of `len` by at least a row of candidates, and
+        // by 1/32 at a time, so that they stay close to the pair count.
         let mut len = 0;
         self.start.push(0);
         for i in 0..n_owned {
-            let ci = self.cells[i];
+            let ci = cell(&pos[i]);
             let xi = pos[i];
             for off in &rows {
                 // The row of cells x - 1 ..= x + 1 at this offset in the other dimensions.
@@ -129,7 +130,7 @@ impl Neighbours {
                 last[0] = (ci[0] + 1).min(hi[0]);
                 let range = self.cell_start[linear(&first)]..self.cell_start[linear(&last) + 1];
                 if len + range.len() > self.list.len() {
-                    let grown = (self.list.len() + self.list.len() / 8).max(len + range.len());
+                    let grown = (self.list.len() + self.list.len() / 32).max(len + range.len());
                     self.list.resize(grown, 0);
                     self.w.resize(grown, 0.0);
                 }
@@ -144,7 +145,7 @@ impl Neighbours {
                 }
                 len += kept;
             }
-            self.start.push(len);
+            self.start.push(u32::try_from(len).expect("fewer than 2^32 pairs on a rank"));
         }
         // Kernel values of every pair from its squared distance, in one pass without branches,
         // which the compiler vectorises.

@@ -119,7 +119,7 @@ impl SnapshotWriter {
             let owner = starts.partition_point(|&s| s <= p.gid[i]) - 1;
             p.pack(i, &fields, &mut per[owner]);
         }
-        let recv = crate::domain::all_to_all_words(comm, &per);
+        let recv = crate::domain::all_to_all_words(comm, per);
         let start = block_start(rank);
         let n = (block_start(rank + 1) - start) as usize;
         let mut sorted = vec![0.0; n * w];
