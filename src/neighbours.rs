@@ -63,7 +63,7 @@ impl Neighbours {
             return;
         }
         // Cells are recomputed where needed rather than stored: it is cheaper than their memory.
-        let cell = |x: &Vector| -> [i64; DIM] { std::array::from_fn(|d| ((x[d] - origin[d]) / radius).floor() as i64) };
+        let cell = |x: &Vector| -> [i64; DIM] { std::array::from_fn(|d| floor((x[d] - origin[d]) / radius)) };
         let (mut lo, mut hi) = ([i64::MAX; DIM], [i64::MIN; DIM]);
         for c in pos.iter().map(cell) {
             for d in 0..DIM {
@@ -162,11 +162,19 @@ impl Neighbours {
 /// search's own sort becomes a pass over sorted input. Results do not depend on storage order.
 pub fn cell_order(pos: &[Vector], gid: &[u64], origin: Vector, radius: f64) -> Vec<usize> {
     let key = |k: usize| -> ([i64; DIM], u64) {
-        (std::array::from_fn(|d| ((pos[k][DIM - 1 - d] - origin[DIM - 1 - d]) / radius).floor() as i64), gid[k])
+        (std::array::from_fn(|d| floor((pos[k][DIM - 1 - d] - origin[DIM - 1 - d]) / radius)), gid[k])
     };
     let mut keyed: Vec<(([i64; DIM], u64), usize)> = (0..pos.len()).map(|k| (key(k), k)).collect();
     keyed.sort_unstable();
     keyed.into_iter().map(|(_, k)| k).collect()
+}
+
+/// floor(v) as an integer, exactly, for |v| < 2^63, without the library call `f64::floor` is
+/// on x86-64 targets before SSE4.1: truncate towards zero, then step down below zero.
+#[inline]
+fn floor(v: f64) -> i64 {
+    let t = v as i64;
+    t - ((t as f64) > v) as i64
 }
 
 /// The 3^(d-1) offsets in the dimensions after x, in a fixed order (last dimension slowest);
@@ -215,6 +223,13 @@ mod tests {
             got.sort();
             want.sort();
             assert_eq!(got, want, "particle {i}");
+        }
+    }
+
+    #[test]
+    fn integer_floor_is_floor() {
+        for v in [-2.5, -2.0, -1e-300, -0.0, 0.0, 1e-300, 0.999_999_999_999_999_9, 1.0, 3.5, -7.000_000_000_000_001, 1e15 + 0.5] {
+            assert_eq!(floor(v), v.floor() as i64, "floor({v})");
         }
     }
 
