@@ -11,7 +11,7 @@ use crate::kernel::KernelKind;
 use crate::physics::cleary1999_conduction::Conduction;
 use crate::physics::lind2012_shifting::Shifting;
 use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
-use crate::physics::pair_terms::PairTerms;
+use crate::physics::pair_terms::{PairScratch, PairTerms};
 use crate::physics::{self, BodyForce, EquationOfState, Hydrostatic};
 use crate::domain::Domain;
 use std::collections::BTreeSet;
@@ -37,7 +37,7 @@ pub trait Stage {
     /// Fields this stage writes on owned particles.
     fn writes(&self) -> &[Field];
     /// Run on the owned particles.
-    fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport);
+    fn run(&mut self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport);
     /// Whether the result depends on the particle positions alone (then it holds while the
     /// particles stay where they are).
     fn positional(&self) -> bool {
@@ -62,7 +62,7 @@ impl Stage for Density {
     fn writes(&self) -> &[Field] {
         &[Field::NumberDensity]
     }
-    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
+    fn run(&mut self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
         physics::density::summation_number_density(p, nb, &self.prm);
     }
     fn positional(&self) -> bool {
@@ -84,7 +84,7 @@ impl Stage for Eos {
     fn writes(&self) -> &[Field] {
         &[Field::Pressure]
     }
-    fn run(&self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
+    fn run(&mut self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
         let pr = p.p.as_mut().expect("pressure field");
         for i in 0..p.n_owned {
             if p.kind[i] == FLUID {
@@ -108,7 +108,7 @@ impl Stage for Walls {
     fn writes(&self) -> &[Field] {
         &[Field::NumberDensity, Field::Pressure, Field::Temperature, Field::Velocity]
     }
-    fn run(&self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
+    fn run(&mut self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
         physics::adami2012_walls::wall_state(p, nb, &self.prm);
     }
 }
@@ -131,7 +131,7 @@ impl Stage for Body {
     fn writes(&self) -> &[Field] {
         &[Field::Acceleration]
     }
-    fn run(&self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
+    fn run(&mut self, p: &mut Particles, _: &Neighbours, _: &mut StepReport) {
         physics::momentum::body_force(p, &self.force, self.mass, self.split.as_ref());
     }
 }
@@ -139,6 +139,7 @@ impl Stage for Body {
 /// The pair terms, summed in one pass (see `physics::pair_terms`).
 struct Pairs {
     terms: PairTerms,
+    scratch: PairScratch,
     reads: Vec<Field>,
     writes: Vec<Field>,
     kernel: KernelKind,
@@ -157,8 +158,8 @@ impl Stage for Pairs {
     fn writes(&self) -> &[Field] {
         &self.writes
     }
-    fn run(&self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport) {
-        crate::with_kernel!(self.kernel, self.h, k => self.terms.evaluate(&k, p, nb, &mut report.wall_heat));
+    fn run(&mut self, p: &mut Particles, nb: &Neighbours, report: &mut StepReport) {
+        crate::with_kernel!(self.kernel, self.h, k => self.terms.evaluate(&k, p, nb, &mut report.wall_heat, &mut self.scratch));
     }
 }
 
@@ -210,7 +211,7 @@ impl Pipeline {
             stale.insert(Field::Temperature);
         }
         let mut halo_time = Duration::ZERO;
-        for (s, timer) in self.stages.iter().zip(self.timers.iter_mut()) {
+        for (s, timer) in self.stages.iter_mut().zip(self.timers.iter_mut()) {
             if fixed && s.positional() {
                 continue;
             }
@@ -259,7 +260,7 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
     }
     if !terms.effects().is_empty() {
         let (reads, writes) = (terms.reads(), terms.writes());
-        s.push(Box::new(Pairs { terms, reads, writes, kernel: prm.kernel, h: prm.h }));
+        s.push(Box::new(Pairs { terms, scratch: PairScratch::default(), reads, writes, kernel: prm.kernel, h: prm.h }));
     }
     if prm.flow && prm.body != BodyForce::None {
         s.push(Box::new(Body { force: prm.body, mass: prm.mass, split: prm.hydrostatic_split() }));

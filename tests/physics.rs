@@ -355,7 +355,7 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
     use thermosph::physics::cleary1999_conduction::Conduction;
     use thermosph::physics::lind2012_shifting::Shifting;
     use thermosph::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
-    use thermosph::physics::pair_terms::PairTerms;
+    use thermosph::physics::pair_terms::{PairScratch, PairTerms};
     let text = std::fs::read_to_string(format!("{}/cases/cavity_ra1e5_boussinesq.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let overrides = vec!["resolution.nx=16".to_string()];
     let prm = params::derive(&case::parse(&text, &overrides).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
@@ -391,7 +391,8 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
         q.acc.as_mut().unwrap().iter_mut().for_each(|a| *a = Vector::zeros());
         q.energy_rate.as_mut().unwrap().iter_mut().for_each(|r| *r = 0.0);
         let mut heat = vec![ExactSum::new(1.0); prm.walls.len()];
-        terms.iter().for_each(|t| t.evaluate(&kernel, &mut q, &nb, &mut heat));
+        let mut scratch = PairScratch::default();
+        terms.iter().for_each(|t| t.evaluate(&kernel, &mut q, &nb, &mut heat, &mut scratch));
         (q, heat.iter().map(|h| h.value()).collect::<Vec<f64>>())
     };
     let (one_pass, heat) = evaluate(std::slice::from_ref(&all));

@@ -28,6 +28,11 @@ pub struct PairTerms {
     pub conduction: Option<Conduction>,
 }
 
+/// Scratch space of `PairTerms::evaluate` (the gathered records), kept between evaluations so
+/// that its memory is reused rather than allocated every step.
+#[derive(Debug, Clone, Default)]
+pub struct PairScratch(Vec<Gathered>);
+
 impl PairTerms {
     /// Names of the terms present, in the order their sums are applied.
     pub fn effects(&self) -> Vec<&'static str> {
@@ -76,8 +81,9 @@ impl PairTerms {
     /// Sum every term over the pairs of each owned fluid particle: set the shifting
     /// direction, add the forces to the acceleration and the heating to dU/dt, and add each
     /// isothermal wall group's heat flow into the fluid to `wall_heat`.
-    pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum]) {
-        let gathered = self.gather(p);
+    pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
+        self.gather(p, &mut scratch.0);
+        let gathered = &scratch.0;
         let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
         let e2 = eta2(kernel.h());
         let Particles { n_owned, kind, pos, acc, n, temp, energy_rate, shift, conductivity, .. } = p;
@@ -132,11 +138,12 @@ impl PairTerms {
         }
     }
 
-    /// The fields the terms read of every particle (halo included), one record each.
-    fn gather(&self, p: &Particles) -> Vec<Gathered> {
+    /// The fields the terms read of every particle (halo included), one record each, into
+    /// `out`.
+    fn gather(&self, p: &Particles, out: &mut Vec<Gathered>) {
         let q = self.pressure.as_ref().map(|pf| pf.p_over_n2(p));
-        (0..p.len())
-            .map(|j| Gathered {
+        out.clear();
+        out.extend((0..p.len()).map(|j| Gathered {
                 x: p.pos[j],
                 v: p.vel.as_ref().map_or(Vector::zeros(), |v| v[j]),
                 n: p.n[j],
@@ -144,8 +151,7 @@ impl PairTerms {
                 inv_n: 1.0 / p.n[j],
                 q: q.as_ref().map_or(0.0, |q| q[j]),
                 t: p.temp.as_ref().map_or(0.0, |t| t[j]),
-            })
-            .collect()
+        }));
     }
 }
 
