@@ -46,12 +46,17 @@ fn a_restart_continues_bitwise_on_any_rank_count() {
     let msg = run_cavity(3, &second, 400, Some(checkpoint(&head, 200).to_str().unwrap()));
     assert!(msg.contains("continuing from") && msg.contains("at step 200"), "{msg}");
     assert_eq!(summary(&second)["steps"], 400);
-    // The wall time carries over: a continuation that has no step left to do reports about
-    // the first part's time (its own, setup and one snapshot, is a few per cent of that).
+    // The wall time carries over: a continuation that has no step left to do reports the
+    // wall time its checkpoint recorded plus its own setup and snapshot. (Against the first
+    // part's final wall time, which also holds its last snapshot and summary, the comparison
+    // would depend on how fast those were.)
     let idle = tmp("idle");
     run_cavity(2, &idle, 200, Some(checkpoint(&head, 200).to_str().unwrap()));
     let wall = |d: &Path| summary(d)["wall_seconds"].as_f64().unwrap();
-    assert!(wall(&idle) >= 0.9 * wall(&head), "restarted wall {} s does not include the first part's {} s", wall(&idle), wall(&head));
+    let state: hdf5::types::VarLenUnicode = hdf5::File::open(checkpoint(&head, 200)).unwrap().attr("state").unwrap().read_scalar().unwrap();
+    let carried = serde_json::from_str::<serde_json::Value>(state.as_str()).unwrap()["wall_seconds"].as_f64().unwrap();
+    assert!(carried > 0.0 && carried <= wall(&head), "checkpoint wall {carried} s, first part {} s", wall(&head));
+    assert!(wall(&idle) >= carried, "restarted wall {} s does not include the checkpoint's {carried} s", wall(&idle));
     assert!(differing_datasets(&checkpoint(&full, 400), &checkpoint(&second, 400)).is_empty(), "restart at 200 on 3 ranks differs at 400");
 
     let third = tmp("third");
