@@ -63,7 +63,7 @@ impl Neighbours {
             return;
         }
         // Cells are recomputed where needed rather than stored: it is cheaper than their memory.
-        let cell = |x: &Vector| -> [i64; DIM] { std::array::from_fn(|d| floor((x[d] - origin[d]) / radius)) };
+        let cell = |x: &Vector| cell_of(x, &origin, radius);
         let (mut lo, mut hi) = ([i64::MAX; DIM], [i64::MIN; DIM]);
         for c in pos.iter().map(cell) {
             for d in 0..DIM {
@@ -162,11 +162,20 @@ impl Neighbours {
 /// search's own sort becomes a pass over sorted input. Results do not depend on storage order.
 pub fn cell_order(pos: &[Vector], gid: &[u64], origin: Vector, radius: f64) -> Vec<usize> {
     let key = |k: usize| -> ([i64; DIM], u64) {
-        (std::array::from_fn(|d| floor((pos[k][DIM - 1 - d] - origin[DIM - 1 - d]) / radius)), gid[k])
+        let mut c = cell_of(&pos[k], &origin, radius);
+        // Last dimension first, as in the linear cell index.
+        c.reverse();
+        (c, gid[k])
     };
     let mut keyed: Vec<(([i64; DIM], u64), usize)> = (0..pos.len()).map(|k| (key(k), k)).collect();
     keyed.sort_unstable();
     keyed.into_iter().map(|(_, k)| k).collect()
+}
+
+/// The cell of `x` in the global grid of cells of edge `radius` from `origin`.
+#[inline]
+fn cell_of(x: &Vector, origin: &Vector, radius: f64) -> [i64; DIM] {
+    std::array::from_fn(|d| floor((x[d] - origin[d]) / radius))
 }
 
 /// floor(v) as an integer, exactly, for |v| < 2^63, without the library call `f64::floor` is

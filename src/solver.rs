@@ -246,11 +246,11 @@ impl<D: Domain> Solver<D> {
     fn compute_rates(&mut self) -> anyhow::Result<()> {
         let fixed = !self.prm.flow && self.nb.is_built();
         if !fixed {
-            let t = Instant::now();
             // Moving particles are put back in cell order every few steps, for the neighbour
             // search and the pair loops (they move a fraction of a cell per step); the halo is
             // dropped first, since the exchange places its copies.
             if self.prm.flow && self.step % CELL_ORDER_STEPS == 0 {
+                let t = Instant::now();
                 self.p.drop_halo();
                 let order = crate::neighbours::cell_order(&self.p.pos, &self.p.gid, self.prm.origin(), self.prm.support);
                 self.p.permute(&order);

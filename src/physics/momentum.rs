@@ -17,11 +17,11 @@ pub struct PressureForce {
 }
 
 impl PressureForce {
-    /// q = p/n^2 (p'/n^2 with the split) of every particle, halo included: once per particle,
-    /// not once per pair.
-    pub fn p_over_n2(&self, p: &Particles) -> Vec<f64> {
-        let pr = p.p.as_ref().expect("pressure field");
-        (0..p.len()).map(|j| self.split.map_or(pr[j], |s| pr[j] - s.pressure(p.pos[j].y)) / (p.n[j] * p.n[j])).collect()
+    /// q = p/n^2 (p'/n^2 with the split) of a particle with pressure `p`, number density `n`
+    /// at height `y`: once per particle, not once per pair.
+    #[inline]
+    pub fn p_over_n2(&self, p: f64, n: f64, y: f64) -> f64 {
+        self.split.map_or(p, |s| p - s.pressure(y)) / (n * n)
     }
 
     /// Pair (i, j)'s part of m a_i: -(q_i + q_j) F_ij r_ij.

@@ -141,16 +141,15 @@ impl PairTerms {
     /// The fields the terms read of every particle (halo included), one record each, into
     /// `out`.
     fn gather(&self, p: &Particles, out: &mut Vec<Gathered>) {
-        let q = self.pressure.as_ref().map(|pf| pf.p_over_n2(p));
         out.clear();
         out.extend((0..p.len()).map(|j| Gathered {
-                x: p.pos[j],
-                v: p.vel.as_ref().map_or(Vector::zeros(), |v| v[j]),
-                n: p.n[j],
-                // 1/n once per particle, so that no pair term divides by n.
-                inv_n: 1.0 / p.n[j],
-                q: q.as_ref().map_or(0.0, |q| q[j]),
-                t: p.temp.as_ref().map_or(0.0, |t| t[j]),
+            x: p.pos[j],
+            v: p.vel.as_ref().map_or(Vector::zeros(), |v| v[j]),
+            n: p.n[j],
+            // 1/n once per particle, so that no pair term divides by n.
+            inv_n: 1.0 / p.n[j],
+            q: self.pressure.map_or(0.0, |pf| pf.p_over_n2(p.p.as_ref().expect("pressure field")[j], p.n[j], p.pos[j].y)),
+            t: p.temp.as_ref().map_or(0.0, |t| t[j]),
         }));
     }
 }
