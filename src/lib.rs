@@ -25,5 +25,6 @@ pub mod pipeline;
 pub mod progress;
 pub mod restart;
 pub mod setup;
+pub mod simd;
 pub mod solver;
 pub mod stop;

@@ -6,6 +6,7 @@
 
 use crate::kernel::Kernel;
 use crate::math::{Vector, DIM};
+use crate::simd;
 
 /// Neighbour lists of the owned particles, in compressed-row form, with the kernel value
 /// W(r_ij) and F_ij = (dW/dr)/r_ij of every pair (grad_i W_ij = F_ij r_ij), computed once per
@@ -23,8 +24,9 @@ pub struct Neighbours {
     cell_start: Vec<usize>,
     fill: Vec<usize>,
     sorted: Vec<u32>,
-    /// Positions in `sorted` order, so a stencil row's candidates are contiguous in memory.
-    sorted_pos: Vec<Vector>,
+    /// Coordinates in `sorted` order, one array per dimension, so a stencil row's candidates
+    /// are contiguous in memory and load as whole vectors.
+    sorted_coords: [Vec<f64>; DIM],
 }
 
 impl Neighbours {
@@ -54,8 +56,32 @@ impl Neighbours {
         !self.start.is_empty()
     }
 
-    /// `build` into the existing buffers.
+    /// `build` into the existing buffers; on a CPU with AVX-512 its wide form, which gives
+    /// bitwise the same lists and kernel values.
     pub fn rebuild<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
+        #[cfg(target_arch = "x86_64")]
+        if simd::wide() {
+            // SAFETY: `wide()` checked that the CPU has the features.
+            return unsafe { self.rebuild_avx512(kernel, pos, gid, n_owned, origin) };
+        }
+        self.rebuild_with(kernel, pos, gid, n_owned, origin)
+    }
+
+    /// `rebuild_with` compiled for AVX-512: the wide candidate filter, and wider vectors in the
+    /// kernel pass (Rust does not contract a * b + c into a fused multiply-add, so the values
+    /// are bitwise those of the scalar build).
+    ///
+    /// # Safety
+    /// The CPU must have what `simd::wide()` checks.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512vl,popcnt")]
+    unsafe fn rebuild_avx512<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
+        self.rebuild_with(kernel, pos, gid, n_owned, origin)
+    }
+
+    /// The search itself.
+    #[inline(always)]
+    fn rebuild_with<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
         let radius = kernel.support();
         self.start.clear();
         if pos.is_empty() {
@@ -105,20 +131,19 @@ impl Neighbours {
             self.sorted[self.cell_start[k]..self.cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
         }
 
-        self.sorted_pos.clear();
-        self.sorted_pos.extend(self.sorted.iter().map(|&j| pos[j as usize]));
+        for (d, c) in self.sorted_coords.iter_mut().enumerate() {
+            c.clear();
+            c.extend(self.sorted.iter().map(|&j| pos[j as usize][d]));
+        }
 
         let rows = stencil_rows();
         let r2 = radius * radius;
-        // Candidates are written unconditionally and kept by advancing `len` only when they lie
-        // inside the support: no branch on the distance, which a random lattice makes
-        // unpredictable. The buffers grow ahead of `len` by at least a row of candidates, and
-        // by 1/32 at a time, so that they stay close to the pair count.
+        // The buffers grow ahead of `len` by at least a row of candidates (and the filter's
+        // slack), and by 1/32 at a time, so that they stay close to the pair count.
         let mut len = 0;
         self.start.push(0);
         for i in 0..n_owned {
             let ci = cell(&pos[i]);
-            let xi = pos[i];
             for off in &rows {
                 // The row of cells x - 1 ..= x + 1 at this offset in the other dimensions.
                 let mut first: [i64; DIM] = std::array::from_fn(|d| ci[d] + off[d]);
@@ -129,21 +154,14 @@ impl Neighbours {
                 first[0] = (ci[0] - 1).max(lo[0]);
                 last[0] = (ci[0] + 1).min(hi[0]);
                 let range = self.cell_start[linear(&first)]..self.cell_start[linear(&last) + 1];
-                if len + range.len() > self.list.len() {
-                    let grown = (self.list.len() + self.list.len() / 32).max(len + range.len());
+                if len + range.len() + simd::SLACK > self.list.len() {
+                    let grown = (self.list.len() + self.list.len() / 32).max(len + range.len() + simd::SLACK);
                     self.list.resize(grown, 0);
                     self.w.resize(grown, 0.0);
                 }
-                let (list, d2s) = (&mut self.list[len..len + range.len()], &mut self.w[len..len + range.len()]);
-                let mut kept = 0;
-                for (&j, xj) in self.sorted[range.clone()].iter().zip(&self.sorted_pos[range]) {
-                    let d2 = (xi - xj).norm_squared();
-                    list[kept] = j;
-                    // W_ij replaces it below.
-                    d2s[kept] = d2;
-                    kept += (d2 < r2) as usize;
-                }
-                len += kept;
+                let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][range.clone()]);
+                // The squared distances go where W_ij replaces them below.
+                len += simd::keep_within_support(&pos[i], r2, &self.sorted[range], coords, &mut self.list[len..], &mut self.w[len..]);
             }
             self.start.push(u32::try_from(len).expect("fewer than 2^32 pairs on a rank"));
         }
