@@ -82,6 +82,29 @@ impl PairTerms {
     /// direction, add the forces to the acceleration and the heating to dU/dt, and add each
     /// isothermal wall group's heat flow into the fluid to `wall_heat`.
     pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::wide() {
+            // SAFETY: `wide()` checked that the CPU has the features.
+            return unsafe { self.evaluate_avx512(kernel, p, nb, wall_heat, scratch) };
+        }
+        self.evaluate_with(kernel, p, nb, wall_heat, scratch)
+    }
+
+    /// `evaluate_with` compiled for AVX-512, whose 32 vector registers hold the sums that
+    /// otherwise go to memory every pair; bitwise the same results (no contraction into fused
+    /// multiply-adds).
+    ///
+    /// # Safety
+    /// The CPU must have what `simd::wide()` checks.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512vl,popcnt")]
+    unsafe fn evaluate_avx512<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
+        self.evaluate_with(kernel, p, nb, wall_heat, scratch)
+    }
+
+    /// The sums themselves.
+    #[inline(always)]
+    fn evaluate_with<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
         self.gather(p, &mut scratch.0);
         let gathered = &scratch.0;
         let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
