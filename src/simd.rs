@@ -95,25 +95,31 @@ mod tests {
     use super::*;
 
     /// Both forms keep the same candidates with bitwise the same squared distances, for every
-    /// tail length (the wide form's masked last vector).
+    /// tail length (the wide form's masked last vector), with candidates exactly on the support
+    /// radius among them (offsets on a grid of 1/8, exact in binary), which the comparison must
+    /// leave out.
     #[test]
     fn wide_and_scalar_filters_agree() {
         if !wide() {
             eprintln!("no AVX-512 on this CPU: only the scalar form runs");
             return;
         }
-        let xi = Vector::new(0.31, -0.17);
+        let xi = Vector::new(0.5, -0.25);
+        let r2 = 0.0625;
         for n in 0..40usize {
             let idx: Vec<u32> = (0..n as u32).map(|k| 1000 + 7 * k).collect();
-            let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| xi[d] + (((k * 2654435761 + d * 97) % 1000) as f64 / 1000.0 - 0.5) * 0.6).collect());
+            // Offsets of -3/8 ..= 3/8: scattered along x, row by row along y.
+            let offset = |k: usize, d: usize| (if d == 0 { (k * 2654435761) % 7 } else { (k / 7) % 7 }) as f64 / 8.0 - 0.375;
+            let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| xi[d] + offset(k, d)).collect());
             let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
             let (mut la, mut da) = (vec![0u32; n + SLACK], vec![0.0; n + SLACK]);
             let (mut lb, mut db) = (la.clone(), da.clone());
-            let ka = keep_within_support_scalar(&xi, 0.04, &idx, c, &mut la, &mut da);
+            let ka = keep_within_support_scalar(&xi, r2, &idx, c, &mut la, &mut da);
             // SAFETY: `wide()` holds, and the lengths are those `keep_within_support` checks.
-            let kb = unsafe { keep_within_support_avx512(&xi, 0.04, &idx, c, &mut lb, &mut db) };
+            let kb = unsafe { keep_within_support_avx512(&xi, r2, &idx, c, &mut lb, &mut db) };
             assert_eq!(ka, kb, "{n} candidates");
-            assert!(n < 10 || (ka > 0 && ka < n), "the test lattice should keep some and drop some");
+            let on_radius = (0..n).filter(|&k| (0..DIM).map(|d| offset(k, d).powi(2)).sum::<f64>() == r2).count();
+            assert!(n < 20 || (ka > 0 && ka < n && on_radius > 0), "the test lattice should keep some, drop some, and touch the radius");
             assert_eq!(la[..ka], lb[..kb], "{n} candidates");
             assert!(da[..ka].iter().zip(&db[..kb]).all(|(a, b)| a.to_bits() == b.to_bits()), "{n} candidates");
         }
