@@ -64,7 +64,7 @@ impl Neighbours {
             // SAFETY: `wide()` checked that the CPU has the features.
             return unsafe { self.rebuild_avx512(kernel, pos, gid, n_owned, origin) };
         }
-        self.rebuild_with(kernel, pos, gid, n_owned, origin)
+        self.rebuild_with::<K, false>(kernel, pos, gid, n_owned, origin)
     }
 
     /// `rebuild_with` compiled for AVX-512: the wide candidate filter, and wider vectors in the
@@ -76,12 +76,13 @@ impl Neighbours {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
     unsafe fn rebuild_avx512<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
-        self.rebuild_with(kernel, pos, gid, n_owned, origin)
+        self.rebuild_with::<K, true>(kernel, pos, gid, n_owned, origin)
     }
 
-    /// The search itself.
+    /// The search itself, with the wide candidate filter if `WIDE` (which `rebuild` sets only
+    /// where `simd::wide()` holds).
     #[inline(always)]
-    fn rebuild_with<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
+    fn rebuild_with<K: Kernel, const WIDE: bool>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
         let radius = kernel.support();
         self.start.clear();
         if pos.is_empty() {
@@ -161,7 +162,8 @@ impl Neighbours {
                 }
                 let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][range.clone()]);
                 // The squared distances go where W_ij replaces them below.
-                len += simd::keep_within_support(&pos[i], r2, &self.sorted[range], coords, &mut self.list[len..], &mut self.w[len..]);
+                // SAFETY: `WIDE` as `rebuild` chose it.
+                len += unsafe { simd::keep_within_support::<WIDE>(&pos[i], r2, &self.sorted[range], coords, &mut self.list[len..], &mut self.w[len..]) };
             }
             self.start.push(u32::try_from(len).expect("fewer than 2^32 pairs on a rank"));
         }

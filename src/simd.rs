@@ -25,14 +25,17 @@ pub fn wide() -> bool {
 /// Of the candidates `idx` at coordinates `coords` (one slice per dimension), write those
 /// with |x_i - x_j|^2 < r2 to the front of `list`, and their squared distances to the same
 /// places of `d2`, in candidate order; return how many. `list` and `d2` hold at least
-/// `idx.len() + SLACK` entries. Takes the AVX-512 form where `wide()` holds.
+/// `idx.len() + SLACK` entries. `WIDE` takes the AVX-512 form.
+///
+/// # Safety
+/// `WIDE` only where `wide()` holds.
 #[inline(always)]
-pub fn keep_within_support(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+pub unsafe fn keep_within_support<const WIDE: bool>(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
     assert!(coords.iter().all(|c| c.len() == idx.len()) && list.len() >= idx.len() + SLACK && d2.len() >= idx.len() + SLACK);
     #[cfg(target_arch = "x86_64")]
-    if wide() {
-        // SAFETY: `wide()` checked the CPU; the lengths are checked above.
-        return unsafe { keep_within_support_avx512(xi, r2, idx, coords, list, d2) };
+    if WIDE {
+        // SAFETY: the caller's `WIDE` vouches for the CPU; the lengths are checked above.
+        return keep_within_support_avx512(xi, r2, idx, coords, list, d2);
     }
     keep_within_support_scalar(xi, r2, idx, coords, list, d2)
 }
