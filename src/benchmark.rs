@@ -62,13 +62,19 @@ pub struct CentreLines<'a, K: Kernel> {
     horizontal: Vec<(Vector, Vector)>,
 }
 
+/// Whether `x` lies within `support` of the vertical centre line x = width/2 and of the
+/// horizontal one y = height/2 of a cavity: only such particles enter `CentreLines`.
+pub fn near_centre_lines(x: &Vector, width: f64, height: f64, support: f64) -> [bool; 2] {
+    [(x[0] - 0.5 * width).abs() < support, (x[1] - 0.5 * height).abs() < support]
+}
+
 impl<'a, K: Kernel> CentreLines<'a, K> {
     /// Keep the particles (positions `pos`, velocities `vel`) within the support of a line.
     pub fn new(kernel: &'a K, pos: &[Vector], vel: &[Vector], width: f64, height: f64) -> Self {
-        let near = |axis: usize, at: f64| -> Vec<(Vector, Vector)> {
-            pos.iter().zip(vel).filter(|(x, _)| (x[axis] - at).abs() < kernel.support()).map(|(x, v)| (*x, *v)).collect()
+        let near = |line: usize| -> Vec<(Vector, Vector)> {
+            pos.iter().zip(vel).filter(|(x, _)| near_centre_lines(x, width, height, kernel.support())[line]).map(|(x, v)| (*x, *v)).collect()
         };
-        Self { kernel, width, height, vertical: near(0, 0.5 * width), horizontal: near(1, 0.5 * height) }
+        Self { kernel, width, height, vertical: near(0), horizontal: near(1) }
     }
 
     fn interp(&self, line: &[(Vector, Vector)], at: Vector, comp: usize) -> f64 {

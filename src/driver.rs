@@ -1,7 +1,7 @@
 //! `thermosph run`: set up, decompose into strips, integrate to steady state or the end time,
 //! write snapshots and `summary.json`, and print the result next to the benchmark.
 
-use crate::benchmark::{centre_line_maxima, lid_driven_errors, reference_for, CentreLineMaxima, LidDrivenErrors, Reference};
+use crate::benchmark::{centre_line_maxima, lid_driven_errors, near_centre_lines, reference_for, CentreLineMaxima, LidDrivenErrors, Reference};
 use crate::domain::{Domain, MpiDomain};
 use crate::guards::GuardStop;
 use crate::math::{Vector, DIM};
@@ -195,13 +195,14 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
     }
 
-    // Centre-line maxima from all fluid particles, gathered in global-id order on rank 0 (none
-    // where the particles never move).
+    // Centre-line maxima from the fluid particles near the centre lines (those the
+    // interpolation uses), gathered in global-id order on rank 0; none where the particles
+    // never move.
     let p = &solver.p;
     let (maxima, lid_driven) = if p.vel.is_some() {
         let mut words = Vec::new();
         for i in 0..p.n_owned {
-            if p.kind[i] == FLUID {
+            if p.kind[i] == FLUID && near_centre_lines(&p.pos[i], prm.width, prm.height, prm.support).contains(&true) {
                 p.pack(i, &[Field::Gid, Field::Position, Field::Velocity], &mut words);
             }
         }

@@ -1,7 +1,8 @@
 //! Parallel HDF5 snapshots written collectively by all ranks, in global-id order (so files from
-//! different rank counts compare equal), with an XDMF index for ParaView. Each rank first sends
-//! its particles to the rank that holds their block of global ids, then every rank writes its
-//! contiguous block with one collective H5Dwrite per dataset.
+//! different rank counts compare equal), with an XDMF index for ParaView. Field by field, each
+//! rank sends its particles' values to the rank that holds their block of global ids, and every
+//! rank writes its contiguous block with one collective H5Dwrite per dataset; one field at a
+//! time keeps the memory this takes to a few words per particle.
 
 use crate::math::DIM;
 use crate::particles::{Field, Particles};
@@ -87,12 +88,11 @@ impl SnapshotWriter {
     fn write(&self, comm: &SimpleCommunicator, p: &Particles, name: &str, state: &RunState) -> Result<PathBuf> {
         let path = self.dir.join(name);
         let partial = self.dir.join(format!("{name}.partial"));
-        let (start, block) = self.redistribute(comm, p);
-        let count = block.len() / self.record_width();
+        let plan = Redistribution::new(comm, p, self.total);
         let mut sum = 0u64;
-        comm.all_reduce_into(&restart::checksum(&block, self.record_width()), &mut sum, SystemOperation::sum());
+        comm.all_reduce_into(&self.checksum(p), &mut sum, SystemOperation::sum());
         let attrs = Attributes { state: serde_json::to_string(state)?, checksum: sum, case_text: &self.case_text };
-        write_file(comm, &partial, &self.fields, self.total, start, count, &block, &state.solver, &attrs)
+        write_file(comm, &partial, &self.fields, self.total, &plan, |f| plan.block(comm, p, f), &state.solver, &attrs)
             .with_context(|| format!("writing {}", partial.display()))?;
         if comm.rank() == 0 {
             std::fs::rename(&partial, &path).with_context(|| format!("renaming {} into place", partial.display()))?;
@@ -101,33 +101,19 @@ impl SnapshotWriter {
         Ok(path)
     }
 
-    fn record_width(&self) -> usize {
-        self.fields.iter().map(|(_, w)| w).sum()
-    }
-
-    /// Send owned particles to the owner of their global-id block; return this rank's first
-    /// global id and its records sorted by global id.
-    fn redistribute(&self, comm: &SimpleCommunicator, p: &Particles) -> (u64, Vec<f64>) {
-        let size = comm.size() as u64;
-        let rank = comm.rank() as u64;
-        let block_start = |r: u64| r * self.total / size;
-        let starts: Vec<u64> = (0..size).map(block_start).collect();
+    /// This rank's part of the file's checksum (`restart::checksum` of the owned particles'
+    /// records, which sums over records in any order), a chunk of records at a time.
+    fn checksum(&self, p: &Particles) -> u64 {
         let fields: Vec<Field> = self.fields.iter().map(|(f, _)| *f).collect();
-        let w = self.record_width();
-        let mut per: Vec<Vec<f64>> = vec![Vec::new(); size as usize];
-        for i in 0..p.n_owned {
-            let owner = starts.partition_point(|&s| s <= p.gid[i]) - 1;
-            p.pack(i, &fields, &mut per[owner]);
+        let width: usize = self.fields.iter().map(|(_, w)| w).sum();
+        let mut records = Vec::new();
+        let mut sum = 0u64;
+        for chunk in (0..p.n_owned).collect::<Vec<_>>().chunks(1024) {
+            records.clear();
+            chunk.iter().for_each(|&i| p.pack(i, &fields, &mut records));
+            sum = sum.wrapping_add(restart::checksum(&records, width));
         }
-        let recv = crate::domain::all_to_all_words(comm, per);
-        let start = block_start(rank);
-        let n = (block_start(rank + 1) - start) as usize;
-        let mut sorted = vec![0.0; n * w];
-        for rec in recv.chunks_exact(w) {
-            let g = rec[0].to_bits() - start;
-            sorted[g as usize * w..(g as usize + 1) * w].copy_from_slice(rec);
-        }
-        (start, sorted)
+        sum
     }
 
     /// `snapshots.xmf`: a temporal collection ParaView opens directly.
@@ -165,6 +151,53 @@ impl SnapshotWriter {
     }
 }
 
+/// Where owned particles go for writing: each to the rank that holds its block of global ids,
+/// which places it at its row of that block.
+struct Redistribution {
+    /// The owned particles sent to each rank, in sending order.
+    to: Vec<Vec<usize>>,
+    /// This rank's first global id and block length.
+    start: u64,
+    count: usize,
+    /// The block row of each particle this rank receives, in receiving order.
+    rows: Vec<usize>,
+}
+
+impl Redistribution {
+    /// The plan for `p`'s owned particles of `total` (collective: the global ids are sent once).
+    fn new(comm: &SimpleCommunicator, p: &Particles, total: u64) -> Self {
+        let size = comm.size() as u64;
+        let block_start = |r: u64| r * total / size;
+        let starts: Vec<u64> = (0..size).map(block_start).collect();
+        let mut to: Vec<Vec<usize>> = vec![Vec::new(); size as usize];
+        for i in 0..p.n_owned {
+            to[starts.partition_point(|&s| s <= p.gid[i]) - 1].push(i);
+        }
+        let gids = to.iter().map(|owned| owned.iter().map(|&i| f64::from_bits(p.gid[i])).collect()).collect();
+        let start = block_start(comm.rank() as u64);
+        let rows = crate::domain::all_to_all_words(comm, gids).into_iter().map(|g| (g.to_bits() - start) as usize).collect();
+        Self { to, start, count: (block_start(comm.rank() as u64 + 1) - start) as usize, rows }
+    }
+
+    /// This rank's block of field `f`, rows in global-id order (collective: every rank asks for
+    /// the same fields in the same order).
+    fn block(&self, comm: &SimpleCommunicator, p: &Particles, f: Field) -> Vec<f64> {
+        let column = p.column(f).expect("a field the writer lists");
+        let w = column.width();
+        let per_rank = self.to.iter().map(|owned| {
+            let mut buf = Vec::with_capacity(owned.len() * w);
+            owned.iter().for_each(|&i| column.pack(i, &mut buf));
+            buf
+        });
+        let recv = crate::domain::all_to_all_words(comm, per_rank.collect());
+        let mut block = vec![0.0; self.count * w];
+        for (&row, values) in self.rows.iter().zip(recv.chunks_exact(w)) {
+            block[row * w..(row + 1) * w].copy_from_slice(values);
+        }
+        block
+    }
+}
+
 /// The file attributes besides step, time and ranks.
 struct Attributes<'a> {
     state: String,
@@ -178,12 +211,12 @@ fn write_file(
     path: &Path,
     fields: &[(Field, usize)],
     total: u64,
-    start: u64,
-    count: usize,
-    block: &[f64],
+    plan: &Redistribution,
+    mut block_of: impl FnMut(Field) -> Vec<f64>,
     solver: &SolverState,
     attrs: &Attributes,
 ) -> Result<()> {
+    let (start, count) = (plan.start, plan.count);
     let file = hdf5::File::with_options().with_fapl(|p| p.mpio(comm.as_raw(), None)).create(path)?;
     file.new_attr::<u64>().create("step")?.write_scalar(&solver.step)?;
     file.new_attr::<f64>().create("time")?.write_scalar(&solver.time)?;
@@ -194,33 +227,29 @@ fn write_file(
     file.new_attr::<u64>().create("format_version")?.write_scalar(&restart::FORMAT_VERSION)?;
     file.new_attr::<VarLenUnicode>().create("state")?.write_scalar(&text(&attrs.state)?)?;
     file.new_attr::<u64>().create("checksum")?.write_scalar(&attrs.checksum)?;
-    let w: usize = fields.iter().map(|(_, w)| w).sum();
-    let mut offset = 0;
     for &(f, fw) in fields {
         let shape: Vec<usize> = if fw == 1 { vec![total as usize] } else { vec![total as usize, fw] };
-        let column = |k: usize| block.chunks_exact(w).map(move |rec| rec[offset + k]);
+        let block = block_of(f);
         let ds;
         match f {
             Field::Gid => {
                 ds = file.new_dataset::<u64>().shape(shape).create(f.name())?;
-                let data: Vec<u64> = column(0).map(f64::to_bits).collect();
+                let data: Vec<u64> = block.iter().map(|x| x.to_bits()).collect();
                 collective_write(&ds, *h5t::H5T_NATIVE_UINT64, start, count, fw, data.as_ptr().cast())?;
             }
             Field::Kind => {
                 ds = file.new_dataset::<u8>().shape(shape).create(f.name())?;
-                let data: Vec<u8> = column(0).map(|x| x as u8).collect();
+                let data: Vec<u8> = block.iter().map(|&x| x as u8).collect();
                 collective_write(&ds, *h5t::H5T_NATIVE_UINT8, start, count, fw, data.as_ptr().cast())?;
             }
             _ => {
                 ds = file.new_dataset::<f64>().shape(shape).create(f.name())?;
-                let data: Vec<f64> = block.chunks_exact(w).flat_map(|rec| rec[offset..offset + fw].to_vec()).collect();
-                collective_write(&ds, *h5t::H5T_NATIVE_DOUBLE, start, count, fw, data.as_ptr().cast())?;
+                collective_write(&ds, *h5t::H5T_NATIVE_DOUBLE, start, count, fw, block.as_ptr().cast())?;
             }
         }
         ds.new_attr::<VarLenUnicode>()
             .create("units")?
             .write_scalar(&f.units().parse::<VarLenUnicode>().map_err(|e| anyhow::anyhow!("{e:?}"))?)?;
-        offset += fw;
     }
     file.close()?;
     Ok(())
