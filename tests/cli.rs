@@ -237,6 +237,40 @@ fn a_bad_case_ends_a_parallel_run_with_the_cause() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("resolution.nx"));
 }
 
+/// The summary's centre-line maxima and Ghia errors, which the run computes from the particles
+/// gathered near the centre lines, equal those from every fluid particle of the final snapshot.
+#[test]
+fn summary_centre_lines_are_those_of_all_fluid_particles() {
+    use thermosph::benchmark::{centre_line_maxima, lid_driven_errors};
+    use thermosph::kernel::{Kernel, WendlandC2};
+    let name = "lid_driven_re100.toml";
+    let sets = ["resolution.nx=24".to_string()];
+    let text = std::fs::read_to_string(case(name)).unwrap();
+    let prm = thermosph::params::derive(&thermosph::case::parse(&text, &sets).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
+    assert_eq!(prm.kernel, thermosph::kernel::KernelKind::WendlandC2, "the test builds the case's kernel");
+    let dir = tmp("centre_lines");
+    mpirun_ok(2, &["run", &case(name), "--out", dir.to_str().unwrap(), "--max-steps", "200", "--set", &sets[0]]);
+    let f = hdf5::File::open(last_snapshot(&dir)).unwrap();
+    let kind: Vec<u8> = f.dataset("kind").unwrap().read_raw().unwrap();
+    let xy = |name: &str| -> Vec<thermosph::math::Vector> {
+        let v: Vec<f64> = f.dataset(name).unwrap().read_raw().unwrap();
+        v.chunks_exact(2).zip(&kind).filter(|(_, &k)| k == 0).map(|(c, _)| thermosph::math::Vector::new(c[0], c[1])).collect()
+    };
+    let (pos, vel) = (xy("position"), xy("velocity"));
+    let k = WendlandC2::new(prm.h);
+    assert_eq!(k.support(), prm.support);
+    let want = centre_line_maxima(&k, &pos, &vel, prm.width, prm.height, 400);
+    let s = summary(&dir);
+    let unit = s["velocity_unit"].as_f64().unwrap();
+    assert_eq!(s["u_max"].as_f64().unwrap(), want.u_max / unit);
+    assert_eq!(s["v_max"].as_f64().unwrap(), want.v_max / unit);
+    assert_eq!(s["y_u_max"].as_f64().unwrap(), want.y_u_max / prm.length);
+    let lid = prm.walls.iter().find(|w| w.side == "top").unwrap().velocity.x;
+    let errors = lid_driven_errors(&k, &pos, &vel, prm.width, lid, lid * prm.width / prm.nu).expect("Re = 100");
+    assert_eq!(s["lid_driven"]["l2_u"].as_f64().unwrap(), errors.l2_u);
+    assert_eq!(s["lid_driven"]["l2_v"].as_f64().unwrap(), errors.l2_v);
+}
+
 /// `scripts/study.py --quick` runs its smallest sizes and writes the table, the CSV and the plots
 /// from the runs.
 #[test]
