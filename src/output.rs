@@ -92,7 +92,7 @@ impl SnapshotWriter {
         let mut sum = 0u64;
         comm.all_reduce_into(&self.checksum(p), &mut sum, SystemOperation::sum());
         let attrs = Attributes { state: serde_json::to_string(state)?, checksum: sum, case_text: &self.case_text };
-        write_file(comm, &partial, &self.fields, self.total, &plan, |f| plan.block(comm, p, f), &state.solver, &attrs)
+        write_file(comm, &partial, &self.fields, self.total, &plan, p, &state.solver, &attrs)
             .with_context(|| format!("writing {}", partial.display()))?;
         if comm.rank() == 0 {
             std::fs::rename(&partial, &path).with_context(|| format!("renaming {} into place", partial.display()))?;
@@ -108,9 +108,9 @@ impl SnapshotWriter {
         let width: usize = self.fields.iter().map(|(_, w)| w).sum();
         let mut records = Vec::new();
         let mut sum = 0u64;
-        for chunk in (0..p.n_owned).collect::<Vec<_>>().chunks(1024) {
+        for first in (0..p.n_owned).step_by(1024) {
             records.clear();
-            chunk.iter().for_each(|&i| p.pack(i, &fields, &mut records));
+            (first..p.n_owned.min(first + 1024)).for_each(|i| p.pack(i, &fields, &mut records));
             sum = sum.wrapping_add(restart::checksum(&records, width));
         }
         sum
@@ -212,7 +212,7 @@ fn write_file(
     fields: &[(Field, usize)],
     total: u64,
     plan: &Redistribution,
-    mut block_of: impl FnMut(Field) -> Vec<f64>,
+    p: &Particles,
     solver: &SolverState,
     attrs: &Attributes,
 ) -> Result<()> {
@@ -229,7 +229,7 @@ fn write_file(
     file.new_attr::<u64>().create("checksum")?.write_scalar(&attrs.checksum)?;
     for &(f, fw) in fields {
         let shape: Vec<usize> = if fw == 1 { vec![total as usize] } else { vec![total as usize, fw] };
-        let block = block_of(f);
+        let block = plan.block(comm, p, f);
         let ds;
         match f {
             Field::Gid => {
