@@ -17,9 +17,8 @@
 use crate::exact_sum::ExactSum;
 use crate::kernel::Kernel;
 use crate::math::Vector;
-use crate::neighbours::Neighbours;
 use crate::params::WallGroup;
-use crate::particles::{Kind, FLUID};
+use crate::particles::Kind;
 use crate::physics::{eta2, laplacian_factor};
 
 /// What a neighbour of a fluid particle is to conduction.
@@ -74,7 +73,9 @@ impl Conduction {
     #[inline(always)]
     pub fn k_ij(&self, c: Option<&[f64]>, i: usize, j: usize) -> f64 {
         match c {
-            Some(c) => 4.0 * self.scale * c[i] * c[j] / (c[i] + c[j]),
+            // c_i c_j as one product, so that k_ij and k_ji are the same number and each pair's
+            // exchange is exactly antisymmetric.
+            Some(c) => 4.0 * self.scale * (c[i] * c[j]) / (c[i] + c[j]),
             None => self.k_ij,
         }
     }
@@ -96,26 +97,29 @@ impl Conduction {
         }
     }
 
-    /// Add the mirror pairs of fluid particle `i` to `q` (m dU_i/dt): each fluid neighbour j
-    /// through its image across every mirrored adiabatic wall within the support.
+    /// The mirrored walls within the support of a particle at `x`, as a bit mask (bit g for the
+    /// g-th of `mirrors`): once per particle, so that a pair far from them costs one test.
+    pub fn mirrors_near(&self, x: &Vector) -> u8 {
+        self.mirrors.iter().enumerate().filter(|(_, w)| w.distance(x) < self.support).fold(0, |m, (g, _)| m | 1 << g)
+    }
+
+    /// The mirror part of fluid pair (i, j) in m dU_i/dt: j through its image across each
+    /// mirrored wall of `near_i` (`mirrors_near` of i) whose image lies within the support,
+    /// with k_ij, T_i - T_j = `t_ij` and 1/(n_i n_j) = `inv_nn`; added to `q` wall by wall.
     #[allow(clippy::too_many_arguments)]
-    pub fn add_mirror_pairs<K: Kernel>(&self, kernel: &K, q: &mut f64, nb: &Neighbours, i: usize, pos: &[Vector], kind: &[Kind], n: &[f64], temp: &[f64], c: Option<&[f64]>) {
-        for wall in &self.mirrors {
-            if wall.distance(&pos[i]) >= self.support {
+    #[inline(always)]
+    pub fn add_mirror_pair<K: Kernel>(&self, kernel: &K, q: &mut f64, near_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, inv_nn: f64) {
+        for (g, wall) in self.mirrors.iter().enumerate() {
+            if near_i & 1 << g == 0 {
                 continue;
             }
-            for (j, _, _) in nb.pairs_of(i) {
-                if kind[j] != FLUID || j == i {
-                    continue;
-                }
-                let image = pos[j] - wall.normal * (2.0 * wall.distance(&pos[j]));
-                let d2 = (pos[i] - image).norm_squared();
-                if d2 >= self.support * self.support {
-                    continue;
-                }
-                let f = kernel.w_and_f(d2.sqrt()).1;
-                *q += self.k_ij(c, i, j) * (temp[i] - temp[j]) * laplacian_factor(d2, f, self.e2) * ((1.0 / n[i]) * (1.0 / n[j]));
+            let image = x_j - wall.normal * (2.0 * wall.distance(x_j));
+            let d2 = (x_i - image).norm_squared();
+            if d2 >= self.support * self.support {
+                continue;
             }
+            let f = kernel.w_and_f(d2.sqrt()).1;
+            *q += k_ij * t_ij * laplacian_factor(d2, f, self.e2) * inv_nn;
         }
     }
 }

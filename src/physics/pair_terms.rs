@@ -28,10 +28,14 @@ pub struct PairTerms {
     pub conduction: Option<Conduction>,
 }
 
-/// Scratch space of `PairTerms::evaluate` (the gathered records), kept between evaluations so
-/// that its memory is reused rather than allocated every step.
+/// Scratch space of `PairTerms::evaluate`, kept between evaluations so that its memory is
+/// reused rather than allocated every step: the gathered records, and each particle's
+/// mirrored walls within the support (`Conduction::mirrors_near`; zero without them).
 #[derive(Debug, Clone, Default)]
-pub struct PairScratch(Vec<Gathered>);
+pub struct PairScratch {
+    gathered: Vec<Gathered>,
+    near: Vec<u8>,
+}
 
 impl PairTerms {
     /// Names of the terms present, in the order their sums are applied.
@@ -105,11 +109,11 @@ impl PairTerms {
     /// The sums themselves.
     #[inline(always)]
     fn evaluate_with<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
-        self.gather(p, &mut scratch.0);
-        let gathered = &scratch.0;
+        self.gather(p, scratch);
+        let PairScratch { gathered, near } = &*scratch;
         let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
         let e2 = eta2(kernel.h());
-        let Particles { n_owned, kind, pos, acc, n, temp, energy_rate, shift, conductivity, .. } = p;
+        let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
         let cond = conductivity.as_deref();
         for i in 0..*n_owned {
             if kind[i] != FLUID {
@@ -137,7 +141,11 @@ impl PairTerms {
                     }
                 }
                 if let Some(c) = &self.conduction {
-                    c.add_pair(&mut heat, wall_heat, kind[j], c.k_ij(cond, i, j), me.t - other.t, lap, inv_nn);
+                    let (k_ij, t_ij) = (c.k_ij(cond, i, j), me.t - other.t);
+                    c.add_pair(&mut heat, wall_heat, kind[j], k_ij, t_ij, lap, inv_nn);
+                    if near[i] != 0 && kind[j] == FLUID && j != i {
+                        c.add_mirror_pair(kernel, &mut heat, near[i], &me.x, &other.x, k_ij, t_ij, inv_nn);
+                    }
                 }
             }
             if let Some(s) = &self.shifting {
@@ -155,15 +163,17 @@ impl PairTerms {
                 }
             }
             if let Some(c) = &self.conduction {
-                c.add_mirror_pairs(kernel, &mut heat, nb, i, pos, kind, n, temp.as_deref().expect("temperature field"), cond);
                 energy_rate.as_mut().expect("energy rate field")[i] += heat / c.mass;
             }
         }
     }
 
-    /// The fields the terms read of every particle (halo included), one record each, into
-    /// `out`.
-    fn gather(&self, p: &Particles, out: &mut Vec<Gathered>) {
+    /// The fields the terms read of every particle (halo included), one record each, and the
+    /// mirrored walls near each, into `scratch`.
+    fn gather(&self, p: &Particles, scratch: &mut PairScratch) {
+        scratch.near.clear();
+        scratch.near.extend(p.pos.iter().map(|x| self.conduction.as_ref().map_or(0, |c| c.mirrors_near(x))));
+        let out = &mut scratch.gathered;
         out.clear();
         out.extend((0..p.len()).map(|j| Gathered {
             x: p.pos[j],
