@@ -1,70 +1,176 @@
-//! Cell-list neighbour search with a decomposition-independent order: candidates come from the
-//! 3^d cells around a particle, visited in a fixed offset order, and inside a cell in global-id
-//! order. Cells are indexed in global coordinates, so every rank that holds a particle's
-//! neighbourhood lists the same neighbours in the same order, and sums are bitwise identical for
-//! any number of ranks.
+//! Cell-list neighbour search that lists every pair once, in a decomposition-independent
+//! order. Particles are ordered globally: by cell of a grid fixed in global coordinates (last
+//! dimension slowest), then by global id. Each particle's row lists the partners after it in
+//! that order (from its own cell on in its stencil row, then the later rows of its 3^d
+//! stencil), so the rows in order visit every pair (i, j) with i before j once. A stage that
+//! adds pair (i, j)'s term to both particles while walking the rows in order gives each
+//! particle its terms in the global order of its partners: the order of a sum over its full
+//! neighbour list. Every rank that holds a particle's neighbourhood therefore forms the same
+//! sums in the same order, and results are bitwise identical for any number of ranks.
+//! Halo particles have rows too, with their owned partners only, so that no pair of an owned
+//! particle is missed and no pair of two halo particles is formed.
 
 use crate::kernel::Kernel;
 use crate::math::{Vector, DIM};
+use crate::particles::{Kind, FLUID};
+use crate::physics::{eta2, laplacian_factor};
 use crate::simd;
 
-/// Neighbour lists of the owned particles, in compressed-row form, with the kernel value
-/// W(r_ij) and F_ij = (dW/dr)/r_ij of every pair (grad_i W_ij = F_ij r_ij), computed once per
-/// step since positions are fixed between drifts. Rebuilding reuses every buffer; `list` and
-/// `w` are longer than the pairs (`start` marks where they end).
+/// The pairs, one row per particle in the global order, and the full neighbour lists of the
+/// owned wall particles, which gather one-sided sums over their fluid neighbours (the wall
+/// boundary condition) rather than take part in pair terms. Rebuilding reuses every buffer.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbours {
-    start: Vec<u32>,
-    list: Vec<u32>,
-    w: Vec<f64>,
-    f: Vec<f64>,
-    /// Scratch: linear cell index of each particle, cell starts, fill cursors, particles by
-    /// cell.
+    /// Row k: the partners after particle `sorted[k]`.
+    pairs: Rows,
+    /// Row k: every neighbour of particle `wall_rows[k]`, itself included, in the global order.
+    walls: Rows,
+    wall_rows: Vec<u32>,
+    /// W(0), the self term of kernel sums (no row of `pairs` lists a particle itself).
+    w_self: f64,
+    /// Scratch: linear cell index of each particle, cell starts, fill cursors.
     linear: Vec<u32>,
     cell_start: Vec<usize>,
     fill: Vec<usize>,
+    /// The particles in the global order: the particle of each row.
     sorted: Vec<u32>,
     /// Coordinates in `sorted` order, one array per dimension, so a stencil row's candidates
     /// are contiguous in memory and load as whole vectors.
     sorted_coords: [Vec<f64>; DIM],
 }
 
+/// Rows of pair entries in compressed-row form, with the kernel value W(r_ij),
+/// F_ij = (dW/dr)/r_ij (grad_i W_ij = F_ij r_ij) and the Laplacian factor
+/// F_ij |r_ij|^2/(|r_ij|^2 + eta^2) of the second-derivative sums (`physics::laplacian_factor`)
+/// of every pair, computed once per step since positions are fixed between drifts, in one
+/// vectorised pass rather than a division in each pair term. `list` and `w` are longer than
+/// the entries (`start` marks where they end).
+#[derive(Debug, Clone, Default)]
+struct Rows {
+    start: Vec<u32>,
+    list: Vec<u32>,
+    w: Vec<f64>,
+    f: Vec<f64>,
+    lap: Vec<f64>,
+}
+
+impl Rows {
+    fn clear(&mut self) {
+        self.start.clear();
+        self.start.push(0);
+    }
+
+    fn len(&self) -> usize {
+        *self.start.last().expect("a cleared Rows") as usize
+    }
+
+    /// Append to the open row the candidates `idx` (at `coords`) within sqrt(`r2`) of `xi`.
+    ///
+    /// # Safety
+    /// `WIDE` only where `simd::wide()` holds.
+    #[inline(always)]
+    unsafe fn keep<const WIDE: bool>(&mut self, len: &mut usize, xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM]) {
+        // The buffers grow ahead of `len` by at least the candidates (and the filter's slack),
+        // and by 1/32 at a time, so that they stay close to the pair count.
+        if *len + idx.len() + simd::SLACK > self.list.len() {
+            let grown = (self.list.len() + self.list.len() / 32).max(*len + idx.len() + simd::SLACK);
+            self.list.resize(grown, 0);
+            self.w.resize(grown, 0.0);
+        }
+        // The squared distances go where W_ij replaces them in `finish`.
+        *len += simd::keep_within_support::<WIDE>(xi, r2, idx, coords, &mut self.list[*len..], &mut self.w[*len..]);
+    }
+
+    /// Close the open row at `len` entries.
+    fn end_row(&mut self, len: usize) {
+        self.start.push(u32::try_from(len).expect("fewer than 2^32 pairs on a rank"));
+    }
+
+    /// Kernel values and Laplacian factors of every entry from its squared distance, in one
+    /// pass without branches, which the compiler vectorises.
+    #[inline(always)]
+    fn finish<K: Kernel>(&mut self, kernel: &K) {
+        let len = self.len();
+        let e2 = eta2(kernel.h());
+        self.f.resize(len, 0.0);
+        self.lap.resize(len, 0.0);
+        for ((w, f), lap) in self.w[..len].iter_mut().zip(self.f.iter_mut()).zip(self.lap.iter_mut()) {
+            let d2 = *w;
+            (*w, *f) = kernel.w_and_f(d2.sqrt());
+            *lap = laplacian_factor(d2, *f, e2);
+        }
+    }
+
+    #[inline]
+    fn row(&self, row: usize) -> impl Iterator<Item = Pair> + '_ {
+        let r = self.start[row] as usize..self.start[row + 1] as usize;
+        let entries = self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r.clone()]).zip(&self.lap[r]);
+        entries.map(|(((&j, &w), &f), &lap)| Pair { j: j as usize, w, f, lap })
+    }
+}
+
+/// One entry of a row: the partner j and the pair's kernel values.
+#[derive(Debug, Clone, Copy)]
+pub struct Pair {
+    /// Index of the partner in the particle arrays.
+    pub j: usize,
+    /// W_ij (1/m^d).
+    pub w: f64,
+    /// F_ij = (dW/dr)/r_ij, so that grad_i W_ij = F_ij r_ij (1/m^(d+2)).
+    pub f: f64,
+    /// F_ij |r_ij|^2/(|r_ij|^2 + eta^2) (1/m^d), the pair factor of eqs. 12 and 14.
+    pub lap: f64,
+}
+
 impl Neighbours {
-    /// Neighbours (indices into the particle arrays, self included) of owned particle `i`.
+    /// The particle of each row, in the global order.
     #[inline]
-    pub fn of(&self, i: usize) -> &[u32] {
-        &self.list[self.start[i] as usize..self.start[i + 1] as usize]
+    pub fn order(&self) -> &[u32] {
+        &self.sorted
     }
 
-    /// Pair entries of owned particle `i`: (neighbour index, W_ij, F_ij); the self pair has r_ij = 0, so every F_ij r_ij term vanishes.
+    /// Pair entries of row `row` (the particle `order()[row]`, i): each partner j after i in
+    /// the global order, in that order.
     #[inline]
-    pub fn pairs_of(&self, i: usize) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
-        let r = self.start[i] as usize..self.start[i + 1] as usize;
-        self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r]).map(|((&j, &w), &f)| (j as usize, w, f))
+    pub fn row(&self, row: usize) -> impl Iterator<Item = Pair> + '_ {
+        self.pairs.row(row)
     }
 
-    /// Lists for the first `n_owned` of `pos`, candidates from all of `pos` within the kernel
-    /// support; `origin` fixes the global cell grid (cells of edge the support radius).
-    pub fn build<K: Kernel>(kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) -> Self {
+    /// W(0), the self term of a kernel sum (1/m^d).
+    #[inline]
+    pub fn w_self(&self) -> f64 {
+        self.w_self
+    }
+
+    /// Each owned wall particle with its neighbour entries, itself included, in the global
+    /// order.
+    pub fn wall_rows(&self) -> impl Iterator<Item = (usize, impl Iterator<Item = Pair> + '_)> + '_ {
+        self.wall_rows.iter().enumerate().map(|(k, &i)| (i as usize, self.walls.row(k)))
+    }
+
+    /// The pairs of `pos` within the kernel support that have an owned particle (the first
+    /// `n_owned`), and the neighbours of the owned particles that are not `FLUID` by `kind`;
+    /// `origin` fixes the global cell grid (cells of edge the support radius).
+    pub fn build<K: Kernel>(kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) -> Self {
         let mut nb = Self::default();
-        nb.rebuild(kernel, pos, gid, n_owned, origin);
+        nb.rebuild(kernel, pos, gid, kind, n_owned, origin);
         nb
     }
 
     /// Whether the lists have been built.
     pub fn is_built(&self) -> bool {
-        !self.start.is_empty()
+        !self.pairs.start.is_empty()
     }
 
     /// `build` into the existing buffers; on a CPU with AVX-512 its wide form, which gives
     /// bitwise the same lists and kernel values.
-    pub fn rebuild<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
+    pub fn rebuild<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
         #[cfg(target_arch = "x86_64")]
         if simd::wide() {
             // SAFETY: `wide()` checked that the CPU has the features.
-            return unsafe { self.rebuild_avx512(kernel, pos, gid, n_owned, origin) };
+            return unsafe { self.rebuild_avx512(kernel, pos, gid, kind, n_owned, origin) };
         }
-        self.rebuild_with::<K, false>(kernel, pos, gid, n_owned, origin)
+        self.rebuild_with::<K, false>(kernel, pos, gid, kind, n_owned, origin)
     }
 
     /// `rebuild_with` compiled for AVX-512: the wide candidate filter, and wider vectors in the
@@ -75,18 +181,21 @@ impl Neighbours {
     /// The CPU must have what `simd::wide()` checks.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
-    unsafe fn rebuild_avx512<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
-        self.rebuild_with::<K, true>(kernel, pos, gid, n_owned, origin)
+    unsafe fn rebuild_avx512<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
+        self.rebuild_with::<K, true>(kernel, pos, gid, kind, n_owned, origin)
     }
 
     /// The search itself, with the wide candidate filter if `WIDE` (which `rebuild` sets only
     /// where `simd::wide()` holds).
     #[inline(always)]
-    fn rebuild_with<K: Kernel, const WIDE: bool>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], n_owned: usize, origin: Vector) {
+    fn rebuild_with<K: Kernel, const WIDE: bool>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
         let radius = kernel.support();
-        self.start.clear();
+        self.pairs.clear();
+        self.walls.clear();
+        self.wall_rows.clear();
+        self.sorted.clear();
+        self.w_self = kernel.w_and_f(0.0).0;
         if pos.is_empty() {
-            self.start.resize(n_owned + 1, 0);
             return;
         }
         // Cells are recomputed where needed rather than stored: it is cheaper than their memory.
@@ -119,7 +228,6 @@ impl Neighbours {
         for k in 0..ncells {
             self.cell_start[k + 1] += self.cell_start[k];
         }
-        self.sorted.clear();
         self.sorted.resize(pos.len(), 0);
         self.fill.clear();
         self.fill.extend_from_slice(&self.cell_start);
@@ -137,42 +245,58 @@ impl Neighbours {
             c.extend(self.sorted.iter().map(|&j| pos[j as usize][d]));
         }
 
+        // The stencil rows after a particle's own, whose cells all come later in the order.
         let rows = stencil_rows();
+        let later = &rows[rows.len() / 2 + 1..];
         let r2 = radius * radius;
-        // The buffers grow ahead of `len` by at least a row of candidates (and the filter's
-        // slack), and by 1/32 at a time, so that they stay close to the pair count.
-        let mut len = 0;
-        self.start.push(0);
-        for i in 0..n_owned {
+        let (mut len, mut wall_len) = (0, 0);
+        for row in 0..pos.len() {
+            let i = self.sorted[row] as usize;
             let ci = cell(&pos[i]);
-            for off in &rows {
-                // The row of cells x - 1 ..= x + 1 at this offset in the other dimensions.
+            // Candidates from cell x - 1 (or `from`) to cell x + 1 of the stencil row at `off`.
+            let range = |off: &[i64; DIM], from: Option<usize>| {
                 let mut first: [i64; DIM] = std::array::from_fn(|d| ci[d] + off[d]);
                 if (1..DIM).any(|d| first[d] < lo[d] || first[d] > hi[d]) {
-                    continue;
+                    return None;
                 }
                 let mut last = first;
                 first[0] = (ci[0] - 1).max(lo[0]);
                 last[0] = (ci[0] + 1).min(hi[0]);
-                let range = self.cell_start[linear(&first)]..self.cell_start[linear(&last) + 1];
-                if len + range.len() + simd::SLACK > self.list.len() {
-                    let grown = (self.list.len() + self.list.len() / 32).max(len + range.len() + simd::SLACK);
-                    self.list.resize(grown, 0);
-                    self.w.resize(grown, 0.0);
-                }
-                let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][range.clone()]);
-                // The squared distances go where W_ij replaces them below.
+                Some(from.unwrap_or(self.cell_start[linear(&first)])..self.cell_start[linear(&last) + 1])
+            };
+            // The rest of its own stencil row after it, then the later rows.
+            let own = range(&[0; DIM], Some(row + 1));
+            let row_start = len;
+            for r in own.into_iter().chain(later.iter().filter_map(|off| range(off, None))) {
+                let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
                 // SAFETY: `WIDE` as `rebuild` chose it.
-                len += unsafe { simd::keep_within_support::<WIDE>(&pos[i], r2, &self.sorted[range], coords, &mut self.list[len..], &mut self.w[len..]) };
+                unsafe { self.pairs.keep::<WIDE>(&mut len, &pos[i], r2, &self.sorted[r], coords) };
             }
-            self.start.push(u32::try_from(len).expect("fewer than 2^32 pairs on a rank"));
+            if i >= n_owned {
+                // A halo particle keeps its owned partners only.
+                let p = &mut self.pairs;
+                let mut kept = row_start;
+                for k in row_start..len {
+                    if (p.list[k] as usize) < n_owned {
+                        p.list[kept] = p.list[k];
+                        p.w[kept] = p.w[k];
+                        kept += 1;
+                    }
+                }
+                len = kept;
+            } else if kind[i] != FLUID {
+                for r in rows.iter().filter_map(|off| range(off, None)) {
+                    let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
+                    // SAFETY: as above.
+                    unsafe { self.walls.keep::<WIDE>(&mut wall_len, &pos[i], r2, &self.sorted[r], coords) };
+                }
+                self.walls.end_row(wall_len);
+                self.wall_rows.push(i as u32);
+            }
+            self.pairs.end_row(len);
         }
-        // Kernel values of every pair from its squared distance, in one pass without branches,
-        // which the compiler vectorises.
-        self.f.resize(len, 0.0);
-        for (w, f) in self.w[..len].iter_mut().zip(self.f.iter_mut()) {
-            (*w, *f) = kernel.w_and_f(w.sqrt());
-        }
+        self.pairs.finish(kernel);
+        self.walls.finish(kernel);
     }
 }
 

@@ -262,7 +262,7 @@ impl<D: Domain> Solver<D> {
             let t = Instant::now();
             let (p, origin) = (&self.p, self.prm.origin());
             let nb = &mut self.nb;
-            crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.rebuild(&k, &p.pos, &p.gid, p.n_owned, origin));
+            crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.rebuild(&k, &p.pos, &p.gid, &p.kind, p.n_owned, origin));
             self.t_neighbours += t.elapsed();
         }
         let n = self.p.n_owned;

@@ -14,7 +14,7 @@
 //! round-off), while heat still flows along the wall through them.
 
 use crate::math::Vector;
-use crate::neighbours::Neighbours;
+use crate::neighbours::{Neighbours, Pair};
 use crate::params::Params;
 use crate::particles::{Particles, FLUID};
 
@@ -24,14 +24,11 @@ use crate::particles::{Particles, FLUID};
 pub fn wall_state(p: &mut Particles, nb: &Neighbours, prm: &Params) {
     let (eos, body, walls, mass, n0) = (prm.eos.as_ref(), &prm.body, &prm.walls, prm.mass, prm.n0);
     let eta2 = crate::physics::eta2(prm.h);
-    for i in 0..p.n_owned {
-        if p.kind[i] == FLUID {
-            continue;
-        }
+    for (i, pairs) in nb.wall_rows() {
         let group = &walls[(p.kind[i] - 1) as usize];
         let (mut sw, mut sp, mut sv, mut st, mut ss) = (0.0, 0.0, Vector::zeros(), 0.0, 0.0);
         let (mut sc, mut sct) = (0.0, 0.0);
-        for (j, w, f) in nb.pairs_of(i) {
+        for Pair { j, w, f, .. } in pairs {
             if p.kind[j] != FLUID {
                 continue;
             }

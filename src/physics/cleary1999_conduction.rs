@@ -80,17 +80,23 @@ impl Conduction {
         }
     }
 
-    /// Add pair (i, j)'s part of m dU_i/dt, k_ij (T_i - T_j) `lap`/(n_i n_j) with the pair's
-    /// `laplacian_factor` and 1/(n_i n_j) = `inv_nn`, to `q`, and to `wall_heat` of j's group
-    /// where j is an isothermal wall particle; `kind_j` is j's kind.
-    #[allow(clippy::too_many_arguments)]
+    /// Pair (i, j)'s part of m dU_i/dt, k_ij (T_i - T_j) `lap`/(n_i n_j), from k_ij,
+    /// T_i - T_j = `t_ij`, the pair's `laplacian_factor` and 1/(n_i n_j) = `inv_nn`; pair
+    /// (j, i)'s is exactly its negative.
     #[inline(always)]
-    pub fn add_pair(&self, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, k_ij: f64, t_ij: f64, lap: f64, inv_nn: f64) {
+    pub fn pair(k_ij: f64, t_ij: f64, lap: f64, inv_nn: f64) -> f64 {
+        k_ij * t_ij * lap * inv_nn
+    }
+
+    /// Add `term`, a pair's part of m dU_i/dt, to `q` unless j's kind `kind_j` is left out
+    /// for mirror pairs, and to `wall_heat` of j's group where j is an isothermal wall
+    /// particle.
+    #[inline(always)]
+    pub fn add_pair(&self, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, term: f64) {
         let partner = self.partner[kind_j as usize];
         if partner == Partner::Mirrored {
             return;
         }
-        let term = k_ij * t_ij * lap * inv_nn;
         *q += term;
         if let Partner::Isothermal(g) = partner {
             wall_heat[g].add(term);
@@ -119,7 +125,7 @@ impl Conduction {
                 continue;
             }
             let f = kernel.w_and_f(d2.sqrt()).1;
-            *q += k_ij * t_ij * laplacian_factor(d2, f, self.e2) * inv_nn;
+            *q += Self::pair(k_ij, t_ij, laplacian_factor(d2, f, self.e2), inv_nn);
         }
     }
 }

@@ -6,11 +6,12 @@
 //! bottom and thermally expanded at a hot wall, as the fluid itself is, instead of at the
 //! lattice density.
 
-use crate::neighbours::Neighbours;
+use crate::neighbours::{Neighbours, Pair};
 use crate::params::Params;
 use crate::particles::{Particles, FLUID};
 
-/// Number density of every owned fluid particle from all its neighbours (fluid and wall).
+/// Number density of every owned fluid particle from all its neighbours (fluid and wall), each
+/// pair visited once and added to both particles, self term first in a particle's own row.
 pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params) {
     // Each wall particle's weight once, not once per pair.
     let weight: Vec<f64> = (0..p.len())
@@ -23,11 +24,25 @@ pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params
             }
         })
         .collect();
-    for i in 0..p.n_owned {
-        if p.kind[i] == FLUID {
+    let is_target = |i: usize| i < p.n_owned && p.kind[i] == FLUID;
+    let n = &mut p.n;
+    for i in (0..p.n_owned).filter(|&i| is_target(i)) {
+        n[i] = 0.0;
+    }
+    for (row, &i) in nb.order().iter().enumerate() {
+        let i = i as usize;
+        let own = is_target(i);
+        // i's sum so far (from the rows before) in a register while its row adds to it in order.
+        let mut ni = n[i] + nb.w_self();
+        for Pair { j, w, .. } in nb.row(row) {
             // A fluid neighbour's weight is exactly one, so w * 1 adds w itself.
-            let ni = nb.pairs_of(i).map(|(j, w, _)| w * weight[j]).sum();
-            p.n[i] = ni;
+            ni += w * weight[j];
+            if is_target(j) {
+                n[j] += w * weight[i];
+            }
+        }
+        if own {
+            n[i] = ni;
         }
     }
 }

@@ -21,12 +21,16 @@ pub struct Shifting {
 }
 
 impl Shifting {
-    /// Pair (i, j)'s part of grad C_i: (1/n_j)(1 + 0.2 (W_ij/W(dx))^4) F_ij r_ij, from
-    /// 1/n_j = `inv_n_j`.
+    /// The pair weight F_ij (1 + 0.2 (W_ij/W(dx))^4), the same for (i, j) and (j, i).
     #[inline(always)]
-    pub fn pair(&self, r: Vector, w: f64, f: f64, inv_n_j: f64) -> Vector {
-        let tensile = 1.0 + 0.2 * (w * self.inv_w_dx).powi(4);
-        r * (f * tensile * inv_n_j)
+    pub fn weight(&self, w: f64, f: f64) -> f64 {
+        f * (1.0 + 0.2 * (w * self.inv_w_dx).powi(4))
+    }
+
+    /// Pair (i, j)'s part of grad C_i, (1/n_j) `weight` r_ij, from 1/n_j = `inv_n_j`.
+    #[inline(always)]
+    pub fn pair(r: Vector, weight: f64, inv_n_j: f64) -> Vector {
+        r * (weight * inv_n_j)
     }
 
     /// The shifting direction -A h grad C from the summed grad C.

@@ -1,17 +1,20 @@
-//! Every pair term a case calls for, summed in one pass over each owned fluid particle's
-//! neighbours: the pair's separation, distance and kernel values and the neighbour's fields
-//! are loaded once for all of them instead of once per term. Each term keeps its own sum,
-//! in neighbour-list order, so the result is that of summing the terms one after another.
+//! Every pair term a case calls for, summed in one pass over the pairs: each pair's
+//! separation, distance and kernel values and both particles' fields are loaded once for all
+//! of them, and each term is computed once for both particles of the pair. The pressure,
+//! viscous, artificial-viscosity and conduction terms are antisymmetric, term_ji = -term_ij,
+//! and exactly so in floating point (they are products of r_ij, v_ij or T_i - T_j with factors
+//! formed the same way from either end), so j takes the negative of i's. Each term keeps its
+//! own sum per particle, filled in the global order of the partners (see `neighbours`), so the
+//! result is that of summing the terms one after another over each particle's neighbour list.
 
 use crate::exact_sum::ExactSum;
 use crate::kernel::Kernel;
 use crate::math::Vector;
-use crate::neighbours::Neighbours;
+use crate::neighbours::{Neighbours, Pair};
 use crate::particles::{Field, Particles, FLUID};
 use crate::physics::cleary1999_conduction::Conduction;
 use crate::physics::lind2012_shifting::Shifting;
 use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
-use crate::physics::{eta2, laplacian_factor};
 
 /// The pair terms of a case; a term the case does not call for is `None`.
 #[derive(Debug, Clone, Default)]
@@ -29,12 +32,52 @@ pub struct PairTerms {
 }
 
 /// Scratch space of `PairTerms::evaluate`, kept between evaluations so that its memory is
-/// reused rather than allocated every step: the gathered records, and each particle's
-/// mirrored walls within the support (`Conduction::mirrors_near`; zero without them).
+/// reused rather than allocated every step: the gathered records, each particle's mirrored
+/// walls within the support (`Conduction::mirrors_near`; zero without them), and the sums of
+/// the owned particles.
 #[derive(Debug, Clone, Default)]
 pub struct PairScratch {
     gathered: Vec<Gathered>,
     near: Vec<u8>,
+    sums: Vec<Sums>,
+}
+
+/// A particle's sum of each term over its pairs (or one pair's part of them): grad C of
+/// shifting, m a of the pressure and viscous forces, a of artificial viscosity, m dU/dt of
+/// conduction.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums {
+    grad_c: Vector,
+    a_p: Vector,
+    a_v: Vector,
+    a_av: Vector,
+    heat: f64,
+}
+
+impl Sums {
+    /// Add pair (i, j)'s parts `t` to i's sums, with the artificial viscosity `a_av` of an
+    /// approaching pair (conduction apart).
+    #[inline(always)]
+    fn add(&mut self, t: &Sums, a_av: Option<Vector>) {
+        self.grad_c += t.grad_c;
+        self.a_p += t.a_p;
+        self.a_v += t.a_v;
+        if let Some(a) = a_av {
+            self.a_av += a;
+        }
+    }
+
+    /// Add pair (j, i)'s parts to j's sums from pair (i, j)'s: the negatives of the
+    /// antisymmetric terms, and j's own shifting part `t.grad_c`.
+    #[inline(always)]
+    fn subtract(&mut self, t: &Sums, a_av: Option<Vector>) {
+        self.grad_c += t.grad_c;
+        self.a_p -= t.a_p;
+        self.a_v -= t.a_v;
+        if let Some(a) = a_av {
+            self.a_av -= a;
+        }
+    }
 }
 
 impl PairTerms {
@@ -110,60 +153,92 @@ impl PairTerms {
     #[inline(always)]
     fn evaluate_with<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
         self.gather(p, scratch);
-        let PairScratch { gathered, near } = &*scratch;
+        let PairScratch { gathered, near, sums } = scratch;
+        sums.clear();
+        sums.resize(p.n_owned, Sums::default());
         let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
-        let e2 = eta2(kernel.h());
         let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
         let cond = conductivity.as_deref();
-        for i in 0..*n_owned {
-            if kind[i] != FLUID {
-                continue;
-            }
+        let is_target = |i: usize| i < *n_owned && kind[i] == FLUID;
+        for (row, &i) in nb.order().iter().enumerate() {
+            let i = i as usize;
+            let i_target = is_target(i);
             let me = &gathered[i];
-            let (mut grad_c, mut a_p, mut a_v, mut a_av, mut heat) = (Vector::zeros(), Vector::zeros(), Vector::zeros(), Vector::zeros(), 0.0);
-            for (j, w, f) in nb.pairs_of(i) {
+            // i's sums so far (from the rows before) in registers while its row adds to them in
+            // order; no other pair of the row touches them.
+            let mut mine = if i_target { sums[i] } else { Sums::default() };
+            for Pair { j, w, f, lap } in nb.row(row) {
+                let j_target = is_target(j);
+                if !i_target && !j_target {
+                    continue;
+                }
                 let other = &gathered[j];
                 let r = me.x - other.x;
                 let d2 = r.norm_squared();
-                let (lap, inv_nn) = if second_derivatives { (laplacian_factor(d2, f, e2), me.inv_n * other.inv_n) } else { (0.0, 0.0) };
+                let inv_nn = if second_derivatives { me.inv_n * other.inv_n } else { 0.0 };
+                // i's part of each antisymmetric term; j's part of shifting.
+                let mut t = Sums::default();
+                let mut grad_c_j = Vector::zeros();
                 if let Some(s) = &self.shifting {
-                    grad_c += s.pair(r, w, f, other.inv_n);
+                    let weight = s.weight(w, f);
+                    t.grad_c = Shifting::pair(r, weight, other.inv_n);
+                    grad_c_j = Shifting::pair(-r, weight, me.inv_n);
                 }
                 if self.pressure.is_some() {
-                    a_p += PressureForce::pair(r, f, me.q, other.q);
+                    t.a_p = PressureForce::pair(r, f, me.q, other.q);
                 }
                 if let Some(v) = &self.viscous {
-                    a_v += v.pair(lap, inv_nn, me.v - other.v);
+                    t.a_v = v.pair(lap, inv_nn, me.v - other.v);
                 }
-                if let Some(av) = &self.artificial_viscosity {
-                    if let Some(a) = av.pair(r, d2, f, me.n, other.n, me.v - other.v) {
-                        a_av += a;
-                    }
+                let a_av = self.artificial_viscosity.as_ref().and_then(|av| av.pair(r, d2, f, me.n, other.n, me.v - other.v));
+                if i_target {
+                    mine.add(&t, a_av);
+                }
+                if j_target {
+                    t.grad_c = grad_c_j;
+                    sums[j].subtract(&t, a_av);
                 }
                 if let Some(c) = &self.conduction {
                     let (k_ij, t_ij) = (c.k_ij(cond, i, j), me.t - other.t);
-                    c.add_pair(&mut heat, wall_heat, kind[j], k_ij, t_ij, lap, inv_nn);
-                    if near[i] != 0 && kind[j] == FLUID && j != i {
-                        c.add_mirror_pair(kernel, &mut heat, near[i], &me.x, &other.x, k_ij, t_ij, inv_nn);
+                    let heat = Conduction::pair(k_ij, t_ij, lap, inv_nn);
+                    if i_target {
+                        let q = &mut mine.heat;
+                        c.add_pair(q, wall_heat, kind[j], heat);
+                        if near[i] != 0 && kind[j] == FLUID {
+                            c.add_mirror_pair(kernel, q, near[i], &me.x, &other.x, k_ij, t_ij, inv_nn);
+                        }
+                    }
+                    if j_target {
+                        let q = &mut sums[j].heat;
+                        c.add_pair(q, wall_heat, kind[i], -heat);
+                        if near[j] != 0 && kind[i] == FLUID {
+                            c.add_mirror_pair(kernel, q, near[j], &other.x, &me.x, k_ij, -t_ij, inv_nn);
+                        }
                     }
                 }
             }
-            if let Some(s) = &self.shifting {
-                shift.as_mut().expect("shift field")[i] = s.direction(grad_c);
+            if i_target {
+                sums[i] = mine;
+            }
+        }
+        for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
+            let s = &sums[i];
+            if let Some(sh) = &self.shifting {
+                shift.as_mut().expect("shift field")[i] = sh.direction(s.grad_c);
             }
             if let Some(acc) = acc {
                 if let Some(pf) = &self.pressure {
-                    acc[i] += a_p / pf.mass;
+                    acc[i] += s.a_p / pf.mass;
                 }
                 if let Some(v) = &self.viscous {
-                    acc[i] += a_v / v.mass;
+                    acc[i] += s.a_v / v.mass;
                 }
                 if self.artificial_viscosity.is_some() {
-                    acc[i] += a_av;
+                    acc[i] += s.a_av;
                 }
             }
             if let Some(c) = &self.conduction {
-                energy_rate.as_mut().expect("energy rate field")[i] += heat / c.mass;
+                energy_rate.as_mut().expect("energy rate field")[i] += s.heat / c.mass;
             }
         }
     }
