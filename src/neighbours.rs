@@ -101,7 +101,7 @@ impl Rows {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn row(&self, row: usize) -> impl Iterator<Item = Pair> + '_ {
         let r = self.start[row] as usize..self.start[row + 1] as usize;
         let entries = self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r.clone()]).zip(&self.lap[r]);
@@ -131,7 +131,7 @@ impl Neighbours {
 
     /// Pair entries of row `row` (the particle `order()[row]`, i): each partner j after i in
     /// the global order, in that order.
-    #[inline]
+    #[inline(always)]
     pub fn row(&self, row: usize) -> impl Iterator<Item = Pair> + '_ {
         self.pairs.row(row)
     }
@@ -353,30 +353,66 @@ mod tests {
     use super::*;
     use crate::kernel::WendlandC2;
 
-    #[test]
-    fn cell_list_equals_brute_force() {
-        // A jittered lattice with some duplicated-looking spacing.
-        let mut pos = Vec::new();
-        let mut gid = Vec::new();
+    /// A jittered lattice of 900 particles, the first `n_owned` owned, every seventh a wall
+    /// particle.
+    fn lattice() -> (Vec<Vector>, Vec<u64>, Vec<Kind>) {
+        let (mut pos, mut gid, mut kind) = (Vec::new(), Vec::new(), Vec::new());
         for k in 0..900u64 {
             let (i, j) = ((k % 30) as f64, (k / 30) as f64);
             let jitter = ((k * 2654435761) % 1000) as f64 / 1000.0 - 0.5;
             pos.push(Vector::new(0.1 * i + 0.03 * jitter, 0.1 * j - 0.02 * jitter));
             gid.push(1000 - k);
+            kind.push(if k % 7 == 0 { 1 } else { FLUID });
         }
+        (pos, gid, kind)
+    }
+
+    #[test]
+    fn rows_hold_every_pair_once_in_the_global_order() {
+        let (pos, gid, kind) = lattice();
         let kernel = WendlandC2::new(0.13);
         let radius = kernel.support();
         let n_owned = 700;
-        let nb = Neighbours::build(&kernel, &pos, &gid, n_owned, Vector::new(-1.0, -1.0));
-        for i in 0..n_owned {
-            let mut got: Vec<u32> = nb.of(i).to_vec();
-            let mut want: Vec<u32> = (0..pos.len() as u32)
-                .filter(|&j| (pos[i] - pos[j as usize]).norm() < radius)
-                .collect();
-            got.sort();
-            want.sort();
-            assert_eq!(got, want, "particle {i}");
+        let origin = Vector::new(-1.0, -1.0);
+        let nb = Neighbours::build(&kernel, &pos, &gid, &kind, n_owned, origin);
+        let key = |i: usize| {
+            let mut c = cell_of(&pos[i], &origin, radius);
+            c.reverse();
+            (c, gid[i])
+        };
+        // The rows follow the global order, and each row's partners come after its particle,
+        // in that order.
+        let order: Vec<usize> = nb.order().iter().map(|&i| i as usize).collect();
+        assert!(order.windows(2).all(|w| key(w[0]) < key(w[1])));
+        let mut got = Vec::new();
+        for (row, &i) in order.iter().enumerate() {
+            let partners: Vec<usize> = nb.row(row).map(|p| p.j).collect();
+            assert!(partners.iter().all(|&j| key(j) > key(i)) && partners.windows(2).all(|w| key(w[0]) < key(w[1])), "row of {i}");
+            for p in nb.row(row) {
+                let (w, f) = kernel.w_and_f((pos[i] - pos[p.j]).norm());
+                assert!((p.w - w).abs() <= 1e-12 * w && (p.f - f).abs() <= 1e-12 * f.abs(), "kernel values of ({i}, {})", p.j);
+            }
+            got.extend(partners.into_iter().map(|j| (i.min(j), i.max(j))));
         }
+        got.sort();
+        let want: Vec<(usize, usize)> = (0..pos.len())
+            .flat_map(|i| (i + 1..pos.len()).map(move |j| (i, j)))
+            .filter(|&(i, j)| (i < n_owned || j < n_owned) && (pos[i] - pos[j]).norm() < radius)
+            .collect();
+        assert!(!want.is_empty());
+        assert_eq!(got, want, "each pair with an owned particle once, and no other");
+        // Owned wall particles have their full lists, themselves included, in the global order.
+        let walls: Vec<usize> = (0..n_owned).filter(|&i| kind[i] != FLUID).collect();
+        let mut seen = Vec::new();
+        for (w, entries) in nb.wall_rows() {
+            let got: Vec<usize> = entries.map(|p| p.j).collect();
+            let mut want: Vec<usize> = (0..pos.len()).filter(|&j| (pos[w] - pos[j]).norm() < radius).collect();
+            want.sort_by_key(|&j| key(j));
+            assert_eq!(got, want, "wall particle {w}");
+            seen.push(w);
+        }
+        seen.sort();
+        assert_eq!(seen, walls);
     }
 
     #[test]
@@ -388,18 +424,18 @@ mod tests {
 
     #[test]
     fn order_does_not_depend_on_storage_order() {
-        let pos: Vec<Vector> = (0..400).map(|k| Vector::new((k % 20) as f64 * 0.1, (k / 20) as f64 * 0.1)).collect();
-        let gid: Vec<u64> = (0..400).collect();
+        let (pos, gid, kind) = lattice();
         let k = WendlandC2::new(0.125);
-        let a = Neighbours::build(&k, &pos, &gid, 400, Vector::zeros());
-        let perm: Vec<usize> = (0..400).rev().collect();
-        let pos_r: Vec<Vector> = perm.iter().map(|&k| pos[k]).collect();
-        let gid_r: Vec<u64> = perm.iter().map(|&k| gid[k]).collect();
-        let b = Neighbours::build(&k, &pos_r, &gid_r, 400, Vector::zeros());
-        for i in 0..400 {
-            let ga: Vec<u64> = a.of(i).iter().map(|&j| gid[j as usize]).collect();
-            let gb: Vec<u64> = b.of(399 - i).iter().map(|&j| gid_r[j as usize]).collect();
-            assert_eq!(ga, gb);
+        let n = pos.len();
+        let a = Neighbours::build(&k, &pos, &gid, &kind, n, Vector::zeros());
+        fn reversed<T: Copy>(v: &[T]) -> Vec<T> {
+            v.iter().rev().copied().collect()
         }
+        let (pos_r, gid_r, kind_r) = (reversed(&pos), reversed(&gid), reversed(&kind));
+        let b = Neighbours::build(&k, &pos_r, &gid_r, &kind_r, n, Vector::zeros());
+        let rows = |nb: &Neighbours, gid: &[u64]| -> Vec<(u64, Vec<u64>)> {
+            nb.order().iter().enumerate().map(|(row, &i)| (gid[i as usize], nb.row(row).map(|p| gid[p.j]).collect())).collect()
+        };
+        assert_eq!(rows(&a, &gid), rows(&b, &gid_r));
     }
 }

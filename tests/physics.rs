@@ -371,7 +371,7 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
         p.p.as_mut().unwrap()[i] = noise(k + 6);
     }
     let kernel = WendlandC2::new(prm.h);
-    let nb = Neighbours::build(&kernel, &p.pos, &p.gid, p.len(), prm.origin());
+    let nb = Neighbours::build(&kernel, &p.pos, &p.gid, &p.kind, p.len(), prm.origin());
     let all = PairTerms {
         shifting: Some(Shifting { a: 0.5, h: prm.h, inv_w_dx: 1.0 / kernel.w(prm.dx) }),
         pressure: Some(PressureForce { mass: prm.mass, split: None }),
