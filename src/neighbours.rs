@@ -136,6 +136,12 @@ impl Neighbours {
         self.pairs.row(row)
     }
 
+    /// The partners of row `row`, as in `row`.
+    #[inline(always)]
+    pub fn partners(&self, row: usize) -> &[u32] {
+        &self.pairs.list[self.pairs.start[row] as usize..self.pairs.start[row + 1] as usize]
+    }
+
     /// W(0), the self term of a kernel sum (1/m^d).
     #[inline]
     pub fn w_self(&self) -> f64 {

@@ -11,7 +11,7 @@ use crate::exact_sum::ExactSum;
 use crate::kernel::Kernel;
 use crate::math::Vector;
 use crate::neighbours::{Neighbours, Pair};
-use crate::particles::{Field, Particles, FLUID};
+use crate::particles::{Field, Kind, Particles, FLUID};
 use crate::physics::cleary1999_conduction::Conduction;
 use crate::physics::lind2012_shifting::Shifting;
 use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
@@ -33,13 +33,23 @@ pub struct PairTerms {
 
 /// Scratch space of `PairTerms::evaluate`, kept between evaluations so that its memory is
 /// reused rather than allocated every step: the gathered records, each particle's mirrored
-/// walls within the support (`Conduction::mirrors_near`; zero without them), and the sums of
-/// the owned particles.
+/// walls within the support (`Conduction::mirrors_near`; zero without them), whether it is an
+/// owned fluid particle away from them, and the sums of the owned particles.
 #[derive(Debug, Clone, Default)]
 pub struct PairScratch {
     gathered: Vec<Gathered>,
     near: Vec<u8>,
+    plain: Vec<bool>,
     sums: Vec<Sums>,
+}
+
+/// What a row's pass reads besides the sums.
+struct View<'a> {
+    gathered: &'a [Gathered],
+    near: &'a [u8],
+    kind: &'a [Kind],
+    cond: Option<&'a [f64]>,
+    n_owned: usize,
 }
 
 /// A particle's sum of each term over its pairs (or one pair's part of them): grad C of
@@ -153,74 +163,23 @@ impl PairTerms {
     #[inline(always)]
     fn evaluate_with<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
         self.gather(p, scratch);
-        let PairScratch { gathered, near, sums } = scratch;
+        let PairScratch { gathered, near, plain, sums } = scratch;
         sums.clear();
         sums.resize(p.n_owned, Sums::default());
-        let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
         let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
-        let cond = conductivity.as_deref();
-        let is_target = |i: usize| i < *n_owned && kind[i] == FLUID;
+        let view = View { gathered, near, kind, cond: conductivity.as_deref(), n_owned: *n_owned };
         for (row, &i) in nb.order().iter().enumerate() {
             let i = i as usize;
-            let i_target = is_target(i);
-            let me = &gathered[i];
-            // i's sums so far (from the rows before) in registers while its row adds to them in
-            // order; no other pair of the row touches them.
-            let mut mine = if i_target { sums[i] } else { Sums::default() };
-            for Pair { j, w, f, lap } in nb.row(row) {
-                let j_target = is_target(j);
-                if !i_target && !j_target {
-                    continue;
-                }
-                let other = &gathered[j];
-                let r = me.x - other.x;
-                let d2 = r.norm_squared();
-                let inv_nn = if second_derivatives { me.inv_n * other.inv_n } else { 0.0 };
-                // i's part of each antisymmetric term; j's part of shifting.
-                let mut t = Sums::default();
-                let mut grad_c_j = Vector::zeros();
-                if let Some(s) = &self.shifting {
-                    let weight = s.weight(w, f);
-                    t.grad_c = Shifting::pair(r, weight, other.inv_n);
-                    grad_c_j = Shifting::pair(-r, weight, me.inv_n);
-                }
-                if self.pressure.is_some() {
-                    t.a_p = PressureForce::pair(r, f, me.q, other.q);
-                }
-                if let Some(v) = &self.viscous {
-                    t.a_v = v.pair(lap, inv_nn, me.v - other.v);
-                }
-                let a_av = self.artificial_viscosity.as_ref().and_then(|av| av.pair(r, d2, f, me.n, other.n, me.v - other.v));
-                if i_target {
-                    mine.add(&t, a_av);
-                }
-                if j_target {
-                    t.grad_c = grad_c_j;
-                    sums[j].subtract(&t, a_av);
-                }
-                if let Some(c) = &self.conduction {
-                    let (k_ij, t_ij) = (c.k_ij(cond, i, j), me.t - other.t);
-                    let heat = Conduction::pair(k_ij, t_ij, lap, inv_nn);
-                    if i_target {
-                        let q = &mut mine.heat;
-                        c.add_pair(q, wall_heat, kind[j], heat);
-                        if near[i] != 0 && kind[j] == FLUID {
-                            c.add_mirror_pair(kernel, q, near[i], &me.x, &other.x, k_ij, t_ij, inv_nn);
-                        }
-                    }
-                    if j_target {
-                        let q = &mut sums[j].heat;
-                        c.add_pair(q, wall_heat, kind[i], -heat);
-                        if near[j] != 0 && kind[i] == FLUID {
-                            c.add_mirror_pair(kernel, q, near[j], &other.x, &me.x, k_ij, -t_ij, inv_nn);
-                        }
-                    }
-                }
-            }
-            if i_target {
-                sums[i] = mine;
+            // Most rows are interior: an owned fluid particle with owned fluid partners, none
+            // near a mirrored wall. Their pass has no test of either end.
+            let interior = plain[i] && nb.partners(row).iter().fold(true, |all, &j| all & plain[j as usize]);
+            if interior {
+                self.row::<K, true>(kernel, i, nb.row(row), &view, sums, wall_heat);
+            } else {
+                self.row::<K, false>(kernel, i, nb.row(row), &view, sums, wall_heat);
             }
         }
+        let kind = view.kind;
         for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
             let s = &sums[i];
             if let Some(sh) = &self.shifting {
@@ -243,11 +202,85 @@ impl PairTerms {
         }
     }
 
-    /// The fields the terms read of every particle (halo included), one record each, and the
-    /// mirrored walls near each, into `scratch`.
+    /// Add the terms of particle i's row `pairs` to i's sums (if i is an owned fluid
+    /// particle) and to each partner's (if it is one). `INTERIOR`: i and every partner are
+    /// owned fluid particles away from mirrored walls, so neither end needs a test.
+    #[inline(always)]
+    fn row<K: Kernel, const INTERIOR: bool>(&self, kernel: &K, i: usize, pairs: impl Iterator<Item = Pair>, v: &View, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
+        let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
+        let is_target = |i: usize| INTERIOR || (i < v.n_owned && v.kind[i] == FLUID);
+        let i_target = is_target(i);
+        let me = &v.gathered[i];
+        // i's sums so far (from the rows before) in registers while its row adds to them in
+        // order; no other pair of the row touches them.
+        let mut mine = if i_target { sums[i] } else { Sums::default() };
+        for Pair { j, w, f, lap } in pairs {
+            let j_target = is_target(j);
+            if !i_target && !j_target {
+                continue;
+            }
+            let other = &v.gathered[j];
+            let r = me.x - other.x;
+            let inv_nn = if second_derivatives { me.inv_n * other.inv_n } else { 0.0 };
+            // i's part of each antisymmetric term; j's part of shifting.
+            let mut t = Sums::default();
+            let mut grad_c_j = Vector::zeros();
+            if let Some(s) = &self.shifting {
+                let weight = s.weight(w, f);
+                t.grad_c = Shifting::pair(r, weight, other.inv_n);
+                grad_c_j = Shifting::pair(-r, weight, me.inv_n);
+            }
+            if self.pressure.is_some() {
+                t.a_p = PressureForce::pair(r, f, me.q, other.q);
+            }
+            if let Some(visc) = &self.viscous {
+                t.a_v = visc.pair(lap, inv_nn, me.v - other.v);
+            }
+            let a_av = self.artificial_viscosity.as_ref().and_then(|av| av.pair(r, r.norm_squared(), f, me.n, other.n, me.v - other.v));
+            if i_target {
+                mine.add(&t, a_av);
+            }
+            if j_target {
+                t.grad_c = grad_c_j;
+                sums[j].subtract(&t, a_av);
+            }
+            if let Some(c) = &self.conduction {
+                let (k_ij, t_ij) = (c.k_ij(v.cond, i, j), me.t - other.t);
+                let heat = Conduction::pair(k_ij, t_ij, lap, inv_nn);
+                if INTERIOR {
+                    mine.heat += heat;
+                    sums[j].heat -= heat;
+                    continue;
+                }
+                if i_target {
+                    let q = &mut mine.heat;
+                    c.add_pair(q, wall_heat, v.kind[j], heat);
+                    if v.near[i] != 0 && v.kind[j] == FLUID {
+                        c.add_mirror_pair(kernel, q, v.near[i], &me.x, &other.x, k_ij, t_ij, inv_nn);
+                    }
+                }
+                if j_target {
+                    let q = &mut sums[j].heat;
+                    c.add_pair(q, wall_heat, v.kind[i], -heat);
+                    if v.near[j] != 0 && v.kind[i] == FLUID {
+                        c.add_mirror_pair(kernel, q, v.near[j], &other.x, &me.x, k_ij, -t_ij, inv_nn);
+                    }
+                }
+            }
+        }
+        if i_target {
+            sums[i] = mine;
+        }
+    }
+
+    /// The fields the terms read of every particle (halo included), one record each, the
+    /// mirrored walls near each, and which are owned fluid particles away from them, into
+    /// `scratch`.
     fn gather(&self, p: &Particles, scratch: &mut PairScratch) {
         scratch.near.clear();
         scratch.near.extend(p.pos.iter().map(|x| self.conduction.as_ref().map_or(0, |c| c.mirrors_near(x))));
+        scratch.plain.clear();
+        scratch.plain.extend((0..p.len()).map(|j| j < p.n_owned && p.kind[j] == FLUID && scratch.near[j] == 0));
         let out = &mut scratch.gathered;
         out.clear();
         out.extend((0..p.len()).map(|j| Gathered {
