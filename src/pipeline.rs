@@ -47,6 +47,8 @@ pub trait Stage {
 
 struct Density {
     prm: Params,
+    /// Scratch space of the summation.
+    sums: Vec<f64>,
 }
 impl Stage for Density {
     fn name(&self) -> &'static str {
@@ -63,7 +65,7 @@ impl Stage for Density {
         &[Field::NumberDensity]
     }
     fn run(&mut self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::density::summation_number_density(p, nb, &self.prm);
+        physics::density::summation_number_density(p, nb, &self.prm, &mut self.sums);
     }
     fn positional(&self) -> bool {
         self.reads().is_empty()
@@ -234,7 +236,7 @@ impl Pipeline {
 }
 
 fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
-    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density { prm: prm.clone() })];
+    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density { prm: prm.clone(), sums: Vec::new() })];
     if let Some(eos) = prm.eos {
         s.push(Box::new(Eos { eos, mass: prm.mass }));
     }

@@ -12,7 +12,8 @@ use crate::particles::{Particles, FLUID};
 
 /// Number density of every owned fluid particle from all its neighbours (fluid and wall), each
 /// pair visited once and added to both particles, self term first in a particle's own row.
-pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params) {
+/// `sums` is scratch space, kept by the caller so that its memory is reused.
+pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params, sums: &mut Vec<f64>) {
     // Each wall particle's weight once, not once per pair.
     let weight: Vec<f64> = (0..p.len())
         .map(|j| match p.kind[j] {
@@ -24,25 +25,22 @@ pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params
             }
         })
         .collect();
-    let is_target = |i: usize| i < p.n_owned && p.kind[i] == FLUID;
-    let n = &mut p.n;
-    for i in (0..p.n_owned).filter(|&i| is_target(i)) {
-        n[i] = 0.0;
-    }
+    // Every particle's sum is formed, halo and wall particles' too, so that a pair needs no
+    // test of its ends; only the owned fluid particles' are kept.
+    sums.clear();
+    sums.resize(p.len(), 0.0);
     for (row, &i) in nb.order().iter().enumerate() {
         let i = i as usize;
-        let own = is_target(i);
         // i's sum so far (from the rows before) in a register while its row adds to it in order.
-        let mut ni = n[i] + nb.w_self();
+        let mut ni = sums[i] + nb.w_self();
         for Pair { j, w, .. } in nb.row(row) {
             // A fluid neighbour's weight is exactly one, so w * 1 adds w itself.
             ni += w * weight[j];
-            if is_target(j) {
-                n[j] += w * weight[i];
-            }
+            sums[j] += w * weight[i];
         }
-        if own {
-            n[i] = ni;
-        }
+        sums[i] = ni;
+    }
+    for i in (0..p.n_owned).filter(|&i| p.kind[i] == FLUID) {
+        p.n[i] = sums[i];
     }
 }
