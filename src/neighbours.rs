@@ -251,55 +251,62 @@ impl Neighbours {
             c.extend(self.sorted.iter().map(|&j| pos[j as usize][d]));
         }
 
-        // The stencil rows after a particle's own, whose cells all come later in the order.
+        // Row by row in cell order: a cell's candidate ranges once for all its particles.
         let rows = stencil_rows();
-        let later = &rows[rows.len() / 2 + 1..];
+        let own_row = STENCIL_ROWS / 2;
+        let stride: [usize; DIM] = std::array::from_fn(|d| extent[..d].iter().product());
         let r2 = radius * radius;
         let (mut len, mut wall_len) = (0, 0);
-        for row in 0..pos.len() {
-            let i = self.sorted[row] as usize;
-            let ci = cell(&pos[i]);
-            // Candidates from cell x - 1 (or `from`) to cell x + 1 of the stencil row at `off`.
-            let range = |off: &[i64; DIM], from: Option<usize>| {
-                let mut first: [i64; DIM] = std::array::from_fn(|d| ci[d] + off[d]);
+        for cell in 0..ncells {
+            let members = self.cell_start[cell]..self.cell_start[cell + 1];
+            if members.is_empty() {
+                continue;
+            }
+            let ci: [i64; DIM] = std::array::from_fn(|d| ((cell / stride[d]) % extent[d]) as i64 + lo[d]);
+            // Each stencil row's candidates: cells x - 1 ..= x + 1 (none outside the grid).
+            let stencil: [std::ops::Range<usize>; STENCIL_ROWS] = std::array::from_fn(|k| {
+                let mut first: [i64; DIM] = std::array::from_fn(|d| ci[d] + rows[k][d]);
                 if (1..DIM).any(|d| first[d] < lo[d] || first[d] > hi[d]) {
-                    return None;
+                    return 0..0;
                 }
                 let mut last = first;
                 first[0] = (ci[0] - 1).max(lo[0]);
                 last[0] = (ci[0] + 1).min(hi[0]);
-                Some(from.unwrap_or(self.cell_start[linear(&first)])..self.cell_start[linear(&last) + 1])
-            };
-            // The rest of its own stencil row after it, then the later rows.
-            let own = range(&[0; DIM], Some(row + 1));
-            let row_start = len;
-            for r in own.into_iter().chain(later.iter().filter_map(|off| range(off, None))) {
-                let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
-                // SAFETY: `WIDE` as `rebuild` chose it.
-                unsafe { self.pairs.keep::<WIDE>(&mut len, &pos[i], r2, &self.sorted[r], coords) };
-            }
-            if i >= n_owned {
-                // A halo particle keeps its owned partners only.
-                let p = &mut self.pairs;
-                let mut kept = row_start;
-                for k in row_start..len {
-                    if (p.list[k] as usize) < n_owned {
-                        p.list[kept] = p.list[k];
-                        p.w[kept] = p.w[k];
-                        kept += 1;
-                    }
-                }
-                len = kept;
-            } else if kind[i] != FLUID {
-                for r in rows.iter().filter_map(|off| range(off, None)) {
+                self.cell_start[linear(&first)]..self.cell_start[linear(&last) + 1]
+            });
+            for row in members {
+                let i = self.sorted[row] as usize;
+                let row_start = len;
+                // The rest of its own stencil row after it, then the later rows.
+                let own = row + 1..stencil[own_row].end;
+                for r in std::iter::once(own).chain(stencil[own_row + 1..].iter().cloned()) {
                     let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
-                    // SAFETY: as above.
-                    unsafe { self.walls.keep::<WIDE>(&mut wall_len, &pos[i], r2, &self.sorted[r], coords) };
+                    // SAFETY: `WIDE` as `rebuild` chose it.
+                    unsafe { self.pairs.keep::<WIDE>(&mut len, &pos[i], r2, &self.sorted[r], coords) };
                 }
-                self.walls.end_row(wall_len);
-                self.wall_rows.push(i as u32);
+                if i >= n_owned {
+                    // A halo particle keeps its owned partners only.
+                    let p = &mut self.pairs;
+                    let mut kept = row_start;
+                    for k in row_start..len {
+                        if (p.list[k] as usize) < n_owned {
+                            p.list[kept] = p.list[k];
+                            p.w[kept] = p.w[k];
+                            kept += 1;
+                        }
+                    }
+                    len = kept;
+                } else if kind[i] != FLUID {
+                    for r in stencil.iter().cloned() {
+                        let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
+                        // SAFETY: as above.
+                        unsafe { self.walls.keep::<WIDE>(&mut wall_len, &pos[i], r2, &self.sorted[r], coords) };
+                    }
+                    self.walls.end_row(wall_len);
+                    self.wall_rows.push(i as u32);
+                }
+                self.pairs.end_row(len);
             }
-            self.pairs.end_row(len);
         }
         self.pairs.finish(kernel);
         self.walls.finish(kernel);
@@ -335,6 +342,9 @@ fn floor(v: f64) -> i64 {
     let t = v as i64;
     t - ((t as f64) > v) as i64
 }
+
+/// Rows of cells in a stencil: 3^(d-1).
+const STENCIL_ROWS: usize = 3usize.pow(DIM as u32 - 1);
 
 /// The 3^(d-1) offsets in the dimensions after x, in a fixed order (last dimension slowest);
 /// with x -1, 0, 1 inside each row this is the 3^d stencil in linear cell order.
