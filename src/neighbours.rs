@@ -206,13 +206,14 @@ impl Neighbours {
         }
         // Cells are recomputed where needed rather than stored: it is cheaper than their memory.
         let cell = |x: &Vector| cell_of(x, &origin, radius);
-        let (mut lo, mut hi) = ([i64::MAX; DIM], [i64::MIN; DIM]);
-        for c in pos.iter().map(cell) {
-            for d in 0..DIM {
-                lo[d] = lo[d].min(c[d]);
-                hi[d] = hi[d].max(c[d]);
-            }
+        // The cells of the smallest and largest coordinates bound the grid (the cell index is
+        // monotonic in each coordinate).
+        let (mut least, mut most) = (Vector::repeat(f64::INFINITY), Vector::repeat(f64::NEG_INFINITY));
+        for x in pos {
+            least = least.inf(x);
+            most = most.sup(x);
         }
+        let (lo, hi) = (cell(&least), cell(&most));
         let extent: [usize; DIM] = std::array::from_fn(|d| (hi[d] - lo[d] + 1) as usize);
         // x varies fastest, so the cells of one stencil row are contiguous.
         let linear = |c: &[i64; DIM]| -> usize {
