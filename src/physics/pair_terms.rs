@@ -34,7 +34,8 @@ pub struct PairTerms {
 /// Scratch space of `PairTerms::evaluate`, kept between evaluations so that its memory is
 /// reused rather than allocated every step: the gathered records, each particle's mirrored
 /// walls within the support (`Conduction::mirrors_near`; zero without them), whether it is an
-/// owned fluid particle away from them, and the sums of the owned particles.
+/// owned fluid particle away from them, and the sums of the owned particles (all zero between
+/// evaluations).
 #[derive(Debug, Clone, Default)]
 pub struct PairScratch {
     gathered: Vec<Gathered>,
@@ -164,7 +165,8 @@ impl PairTerms {
     fn evaluate_with<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
         self.gather(p, scratch);
         let PairScratch { gathered, near, plain, sums } = scratch;
-        sums.clear();
+        // The sums are zero between evaluations (the last one took them), so only new places
+        // need zeros.
         sums.resize(p.n_owned, Sums::default());
         let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
         let view = View { gathered, near, kind, cond: conductivity.as_deref(), n_owned: *n_owned };
@@ -181,7 +183,7 @@ impl PairTerms {
         }
         let kind = view.kind;
         for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
-            let s = &sums[i];
+            let s = std::mem::take(&mut sums[i]);
             if let Some(sh) = &self.shifting {
                 shift.as_mut().expect("shift field")[i] = sh.direction(s.grad_c);
             }
