@@ -17,8 +17,8 @@ use crate::physics::{eta2, laplacian_factor};
 use crate::simd;
 
 /// The pairs, one row per particle in the global order, and the full neighbour lists of the
-/// owned wall particles, which gather one-sided sums over their fluid neighbours (the wall
-/// boundary condition) rather than take part in pair terms. Rebuilding reuses every buffer.
+/// owned wall particles, which besides their pairs gather one-sided sums over their fluid
+/// neighbours (the wall boundary condition). Rebuilding reuses every buffer.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbours {
     /// Row k: the partners after particle `sorted[k]`.
@@ -118,7 +118,7 @@ pub struct Pair {
     pub w: f64,
     /// F_ij = (dW/dr)/r_ij, so that grad_i W_ij = F_ij r_ij (1/m^(d+2)).
     pub f: f64,
-    /// F_ij |r_ij|^2/(|r_ij|^2 + eta^2) (1/m^d), the pair factor of eqs. 12 and 14.
+    /// F_ij |r_ij|^2/(|r_ij|^2 + eta^2) (1/m^(d+2)), the pair factor of eqs. 12 and 14.
     pub lap: f64,
 }
 
@@ -255,6 +255,7 @@ impl Neighbours {
         // Row by row in cell order: a cell's candidate ranges once for all its particles.
         let rows = stencil_rows();
         let own_row = STENCIL_ROWS / 2;
+        debug_assert_eq!(rows[own_row], [0; DIM], "the particle's own stencil row is the middle one");
         let stride: [usize; DIM] = std::array::from_fn(|d| extent[..d].iter().product());
         let r2 = radius * radius;
         let (mut len, mut wall_len) = (0, 0);
@@ -370,8 +371,7 @@ mod tests {
     use super::*;
     use crate::kernel::WendlandC2;
 
-    /// A jittered lattice of 900 particles, the first `n_owned` owned, every seventh a wall
-    /// particle.
+    /// A jittered lattice of 900 particles, every seventh a wall particle.
     fn lattice() -> (Vec<Vector>, Vec<u64>, Vec<Kind>) {
         let (mut pos, mut gid, mut kind) = (Vec::new(), Vec::new(), Vec::new());
         for k in 0..900u64 {

@@ -64,7 +64,9 @@ impl Conduction {
                 None => Partner::Inside,
             }))
             .collect();
-        let mirrors = if mirror { walls.iter().filter(|w| w.temperature.is_none()).cloned().collect() } else { Vec::new() };
+        let mirrors: Vec<WallGroup> = if mirror { walls.iter().filter(|w| w.temperature.is_none()).cloned().collect() } else { Vec::new() };
+        // One bit each in `mirrors_near`; a box has four walls.
+        debug_assert!(mirrors.len() <= 8, "at most 8 mirrored walls");
         Self { mass, k_ij: 2.0 * scale * k, scale, e2: eta2(h), support, partner, mirrors }
     }
 
@@ -104,7 +106,8 @@ impl Conduction {
     }
 
     /// The mirrored walls within the support of a particle at `x`, as a bit mask (bit g for the
-    /// g-th of `mirrors`): once per particle, so that a pair far from them costs one test.
+    /// g-th of `mirrors`, of which there are at most 8): once per particle, so that a pair far
+    /// from them costs one test.
     pub fn mirrors_near(&self, x: &Vector) -> u8 {
         self.mirrors.iter().enumerate().filter(|(_, w)| w.distance(x) < self.support).fold(0, |m, (g, _)| m | 1 << g)
     }

@@ -1,6 +1,6 @@
 //! Every pair term a case calls for, summed in one pass over the pairs: each pair's
 //! separation, distance and kernel values and both particles' fields are loaded once for all
-//! of them, and each term is computed once for both particles of the pair. The pressure,
+//! of them, and each term but shifting is computed once for both particles of the pair. The pressure,
 //! viscous, artificial-viscosity and conduction terms are antisymmetric, term_ji = -term_ij,
 //! and exactly so in floating point (they are products of r_ij, v_ij or T_i - T_j with factors
 //! formed the same way from either end), so j takes the negative of i's. Each term keeps its
@@ -39,15 +39,15 @@ pub struct PairTerms {
 #[derive(Debug, Clone, Default)]
 pub struct PairScratch {
     gathered: Vec<Gathered>,
-    near: Vec<u8>,
-    plain: Vec<bool>,
+    mirror_mask: Vec<u8>,
+    interior: Vec<bool>,
     sums: Vec<Sums>,
 }
 
 /// What a row's pass reads besides the sums.
-struct View<'a> {
+struct PairInputs<'a> {
     gathered: &'a [Gathered],
-    near: &'a [u8],
+    mirror_mask: &'a [u8],
     kind: &'a [Kind],
     cond: Option<&'a [f64]>,
     n_owned: usize,
@@ -66,25 +66,25 @@ struct Sums {
 }
 
 impl Sums {
-    /// Add pair (i, j)'s parts `t` to i's sums, with the artificial viscosity `a_av` of an
+    /// Add pair (i, j)'s parts `part` to i's sums, with the artificial viscosity `a_av` of an
     /// approaching pair (conduction apart).
     #[inline(always)]
-    fn add(&mut self, t: &Sums, a_av: Option<Vector>) {
-        self.grad_c += t.grad_c;
-        self.a_p += t.a_p;
-        self.a_v += t.a_v;
+    fn add(&mut self, part: &Sums, a_av: Option<Vector>) {
+        self.grad_c += part.grad_c;
+        self.a_p += part.a_p;
+        self.a_v += part.a_v;
         if let Some(a) = a_av {
             self.a_av += a;
         }
     }
 
     /// Add pair (j, i)'s parts to j's sums from pair (i, j)'s: the negatives of the
-    /// antisymmetric terms, and j's own shifting part `t.grad_c`.
+    /// antisymmetric terms, and j's own shifting part `part.grad_c`.
     #[inline(always)]
-    fn subtract(&mut self, t: &Sums, a_av: Option<Vector>) {
-        self.grad_c += t.grad_c;
-        self.a_p -= t.a_p;
-        self.a_v -= t.a_v;
+    fn add_as_partner(&mut self, part: &Sums, a_av: Option<Vector>) {
+        self.grad_c += part.grad_c;
+        self.a_p -= part.a_p;
+        self.a_v -= part.a_v;
         if let Some(a) = a_av {
             self.a_av -= a;
         }
@@ -164,18 +164,18 @@ impl PairTerms {
     #[inline(always)]
     fn evaluate_with<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
         self.gather(p, scratch);
-        let PairScratch { gathered, near, plain, sums } = scratch;
+        let PairScratch { gathered, mirror_mask, interior, sums } = scratch;
         // The sums are zero between evaluations (the last one took them), so only new places
         // need zeros.
         sums.resize(p.n_owned, Sums::default());
         let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
-        let view = View { gathered, near, kind, cond: conductivity.as_deref(), n_owned: *n_owned };
+        let view = PairInputs { gathered, mirror_mask, kind, cond: conductivity.as_deref(), n_owned: *n_owned };
         for (row, &i) in nb.order().iter().enumerate() {
             let i = i as usize;
             // Most rows are interior: an owned fluid particle with owned fluid partners, none
             // near a mirrored wall. Their pass has no test of either end.
-            let interior = plain[i] && nb.partners(row).iter().fold(true, |all, &j| all & plain[j as usize]);
-            if interior {
+            let row_interior = interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & interior[j as usize]);
+            if row_interior {
                 self.row::<K, true>(kernel, i, nb.row(row), &view, sums, wall_heat);
             } else {
                 self.row::<K, false>(kernel, i, nb.row(row), &view, sums, wall_heat);
@@ -208,7 +208,7 @@ impl PairTerms {
     /// particle) and to each partner's (if it is one). `INTERIOR`: i and every partner are
     /// owned fluid particles away from mirrored walls, so neither end needs a test.
     #[inline(always)]
-    fn row<K: Kernel, const INTERIOR: bool>(&self, kernel: &K, i: usize, pairs: impl Iterator<Item = Pair>, v: &View, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
+    fn row<K: Kernel, const INTERIOR: bool>(&self, kernel: &K, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
         let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
         let is_target = |i: usize| INTERIOR || (i < v.n_owned && v.kind[i] == FLUID);
         let i_target = is_target(i);
@@ -225,47 +225,48 @@ impl PairTerms {
             let r = me.x - other.x;
             let inv_nn = if second_derivatives { me.inv_n * other.inv_n } else { 0.0 };
             // i's part of each antisymmetric term; j's part of shifting.
-            let mut t = Sums::default();
+            let mut part = Sums::default();
             let mut grad_c_j = Vector::zeros();
             if let Some(s) = &self.shifting {
                 let weight = s.weight(w, f);
-                t.grad_c = Shifting::pair(r, weight, other.inv_n);
+                part.grad_c = Shifting::pair(r, weight, other.inv_n);
                 grad_c_j = Shifting::pair(-r, weight, me.inv_n);
             }
             if self.pressure.is_some() {
-                t.a_p = PressureForce::pair(r, f, me.q, other.q);
+                part.a_p = PressureForce::pair(r, f, me.q, other.q);
             }
             if let Some(visc) = &self.viscous {
-                t.a_v = visc.pair(lap, inv_nn, me.v - other.v);
+                part.a_v = visc.pair(lap, inv_nn, me.v - other.v);
             }
             let a_av = self.artificial_viscosity.as_ref().and_then(|av| av.pair(r, r.norm_squared(), f, me.n, other.n, me.v - other.v));
             if i_target {
-                mine.add(&t, a_av);
+                mine.add(&part, a_av);
             }
             if j_target {
-                t.grad_c = grad_c_j;
-                sums[j].subtract(&t, a_av);
+                part.grad_c = grad_c_j;
+                sums[j].add_as_partner(&part, a_av);
             }
             if let Some(c) = &self.conduction {
                 let (k_ij, t_ij) = (c.k_ij(v.cond, i, j), me.t - other.t);
                 let heat = Conduction::pair(k_ij, t_ij, lap, inv_nn);
                 if INTERIOR {
+                    // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
                     mine.heat += heat;
                     sums[j].heat -= heat;
-                    continue;
-                }
-                if i_target {
-                    let q = &mut mine.heat;
-                    c.add_pair(q, wall_heat, v.kind[j], heat);
-                    if v.near[i] != 0 && v.kind[j] == FLUID {
-                        c.add_mirror_pair(kernel, q, v.near[i], &me.x, &other.x, k_ij, t_ij, inv_nn);
+                } else {
+                    if i_target {
+                        let q = &mut mine.heat;
+                        c.add_pair(q, wall_heat, v.kind[j], heat);
+                        if v.mirror_mask[i] != 0 && v.kind[j] == FLUID {
+                            c.add_mirror_pair(kernel, q, v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, inv_nn);
+                        }
                     }
-                }
-                if j_target {
-                    let q = &mut sums[j].heat;
-                    c.add_pair(q, wall_heat, v.kind[i], -heat);
-                    if v.near[j] != 0 && v.kind[i] == FLUID {
-                        c.add_mirror_pair(kernel, q, v.near[j], &other.x, &me.x, k_ij, -t_ij, inv_nn);
+                    if j_target {
+                        let q = &mut sums[j].heat;
+                        c.add_pair(q, wall_heat, v.kind[i], -heat);
+                        if v.mirror_mask[j] != 0 && v.kind[i] == FLUID {
+                            c.add_mirror_pair(kernel, q, v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, inv_nn);
+                        }
                     }
                 }
             }
@@ -279,10 +280,10 @@ impl PairTerms {
     /// mirrored walls near each, and which are owned fluid particles away from them, into
     /// `scratch`.
     fn gather(&self, p: &Particles, scratch: &mut PairScratch) {
-        scratch.near.clear();
-        scratch.near.extend(p.pos.iter().map(|x| self.conduction.as_ref().map_or(0, |c| c.mirrors_near(x))));
-        scratch.plain.clear();
-        scratch.plain.extend((0..p.len()).map(|j| j < p.n_owned && p.kind[j] == FLUID && scratch.near[j] == 0));
+        scratch.mirror_mask.clear();
+        scratch.mirror_mask.extend(p.pos.iter().map(|x| self.conduction.as_ref().map_or(0, |c| c.mirrors_near(x))));
+        scratch.interior.clear();
+        scratch.interior.extend((0..p.len()).map(|j| j < p.n_owned && p.kind[j] == FLUID && scratch.mirror_mask[j] == 0));
         let out = &mut scratch.gathered;
         out.clear();
         out.extend((0..p.len()).map(|j| Gathered {
