@@ -406,3 +406,54 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
     assert_eq!(rates.0.iter().zip(&rates.1).position(|(x, y)| x != y), None, "dU/dt: first particle that differs");
     assert_eq!(heat, heat_in_turn);
 }
+
+/// The number density summed pair by pair, each pair visited once, is bitwise every owned
+/// fluid particle's sum over its full neighbour list in the global order of the neighbour
+/// search: for all particles owned, and again, with the same scratch space, for a rank that
+/// owns two thirds of them and holds the rest as halo copies.
+#[test]
+fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
+    use thermosph::neighbours::Neighbours;
+    use thermosph::physics::density::summation_number_density;
+    let text = std::fs::read_to_string(format!("{}/cases/cavity_ra1e5_boussinesq.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let overrides = vec!["resolution.nx=16".to_string()];
+    let prm = params::derive(&case::parse(&text, &overrides).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
+    let mut p = initial_particles(&prm);
+    for i in 0..p.len() {
+        if p.kind[i] == FLUID {
+            p.pos[i] += Vector::new(noise(2 * i as u64), noise(2 * i as u64 + 1)) * (0.2 * prm.dx);
+        }
+    }
+    let kernel = WendlandC2::new(prm.h);
+    let weight = |j: usize| match p.kind[j] {
+        FLUID => 1.0,
+        k => {
+            let t = prm.walls[(k - 1) as usize].temperature.or(p.temp.as_ref().map(|t| t[j])).unwrap_or(prm.t_ref);
+            prm.rest_density(p.pos[j].y, t) / prm.rho0
+        }
+    };
+    let mut scratch = Vec::new();
+    for n_owned in [p.len(), 2 * p.len() / 3] {
+        let mut q = p.clone();
+        q.n_owned = n_owned;
+        let nb = Neighbours::build(&kernel, &q.pos, &q.gid, &q.kind, n_owned, prm.origin());
+        summation_number_density(&mut q, &nb, &prm, &mut scratch);
+        let mut place = vec![0; p.len()];
+        for (row, &i) in nb.order().iter().enumerate() {
+            place[i as usize] = row;
+        }
+        let distance = |i: usize, j: usize| {
+            let e = p.pos[i] - p.pos[j];
+            (e.x * e.x + e.y * e.y).sqrt()
+        };
+        let mut checked = 0;
+        for i in (0..n_owned).filter(|&i| p.kind[i] == FLUID) {
+            let mut partners: Vec<usize> = (0..p.len()).filter(|&j| distance(i, j) < kernel.support()).collect();
+            partners.sort_by_key(|&j| place[j]);
+            let want = partners.iter().fold(0.0, |n, &j| n + kernel.w_and_f(distance(i, j)).0 * weight(j));
+            assert_eq!(q.n[i].to_bits(), want.to_bits(), "particle {i} of {n_owned} owned: {} against {want}", q.n[i]);
+            checked += 1;
+        }
+        assert!(checked > 100);
+    }
+}
