@@ -6,7 +6,7 @@ use thermosph::domain::SerialDomain;
 use thermosph::kernel::{Kernel, WendlandC2};
 use thermosph::math::Vector;
 use thermosph::params::{self, Params};
-use thermosph::particles::FLUID;
+use thermosph::particles::{Particles, FLUID};
 use thermosph::setup::initial_particles;
 use thermosph::solver::Solver;
 
@@ -344,6 +344,22 @@ fn hydrostatic_tank_stays_at_rest_and_layered() {
     assert!(moved < 0.05, "particles moved {moved} spacings from their rows");
 }
 
+/// The Ra = 1e5 cavity case at 16 x 16, its fluid particles moved off the lattice by up to
+/// 0.1 dx.
+fn disordered_cavity() -> (Params, Particles) {
+    let text = std::fs::read_to_string(format!("{}/cases/cavity_ra1e5_boussinesq.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let overrides = vec!["resolution.nx=16".to_string()];
+    let prm = params::derive(&case::parse(&text, &overrides).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
+    let mut p = initial_particles(&prm);
+    for i in 0..p.len() {
+        if p.kind[i] == FLUID {
+            let k = 8 * i as u64;
+            p.pos[i] += Vector::new(noise(k), noise(k + 1)) * (0.1 * prm.dx);
+        }
+    }
+    (prm, p)
+}
+
 /// The pair terms summed in one pass give bitwise what each term gives alone, applied one after
 /// another in the same order: no term reads or disturbs another's sum. Disordered particles with
 /// their own velocity, temperature, number density and pressure, near isothermal walls and
@@ -356,15 +372,9 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
     use thermosph::physics::lind2012_shifting::Shifting;
     use thermosph::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
     use thermosph::physics::pair_terms::{PairScratch, PairTerms};
-    let text = std::fs::read_to_string(format!("{}/cases/cavity_ra1e5_boussinesq.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let overrides = vec!["resolution.nx=16".to_string()];
-    let prm = params::derive(&case::parse(&text, &overrides).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
-    let mut p = initial_particles(&prm);
+    let (prm, mut p) = disordered_cavity();
     for i in 0..p.len() {
         let k = 8 * i as u64;
-        if p.kind[i] == FLUID {
-            p.pos[i] += Vector::new(noise(k), noise(k + 1)) * (0.1 * prm.dx);
-        }
         p.vel.as_mut().unwrap()[i] = Vector::new(noise(k + 2), noise(k + 3));
         p.temp.as_mut().unwrap()[i] = prm.t_ref + noise(k + 4);
         p.n[i] = prm.n0 * (1.0 + 0.01 * noise(k + 5));
@@ -415,15 +425,7 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
 fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
     use thermosph::neighbours::Neighbours;
     use thermosph::physics::density::summation_number_density;
-    let text = std::fs::read_to_string(format!("{}/cases/cavity_ra1e5_boussinesq.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let overrides = vec!["resolution.nx=16".to_string()];
-    let prm = params::derive(&case::parse(&text, &overrides).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
-    let mut p = initial_particles(&prm);
-    for i in 0..p.len() {
-        if p.kind[i] == FLUID {
-            p.pos[i] += Vector::new(noise(2 * i as u64), noise(2 * i as u64 + 1)) * (0.2 * prm.dx);
-        }
-    }
+    let (prm, p) = disordered_cavity();
     let kernel = WendlandC2::new(prm.h);
     let weight = |j: usize| match p.kind[j] {
         FLUID => 1.0,
