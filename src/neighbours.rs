@@ -101,9 +101,15 @@ impl Rows {
         }
     }
 
+    /// Where row `row`'s entries lie.
+    #[inline(always)]
+    fn span(&self, row: usize) -> std::ops::Range<usize> {
+        self.start[row] as usize..self.start[row + 1] as usize
+    }
+
     #[inline(always)]
     fn row(&self, row: usize) -> impl Iterator<Item = Pair> + '_ {
-        let r = self.start[row] as usize..self.start[row + 1] as usize;
+        let r = self.span(row);
         let entries = self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r.clone()]).zip(&self.lap[r]);
         entries.map(|(((&j, &w), &f), &lap)| Pair { j: j as usize, w, f, lap })
     }
@@ -139,7 +145,7 @@ impl Neighbours {
     /// The partners of row `row`, as in `row`.
     #[inline(always)]
     pub fn partners(&self, row: usize) -> &[u32] {
-        &self.pairs.list[self.pairs.start[row] as usize..self.pairs.start[row + 1] as usize]
+        &self.pairs.list[self.pairs.span(row)]
     }
 
     /// W(0), the self term of a kernel sum (1/m^d).
@@ -204,7 +210,6 @@ impl Neighbours {
         if pos.is_empty() {
             return;
         }
-        // Cells are recomputed where needed rather than stored: it is cheaper than their memory.
         let cell = |x: &Vector| cell_of(x, &origin, radius);
         // The cells of the smallest and largest coordinates bound the grid (the cell index is
         // monotonic in each coordinate).

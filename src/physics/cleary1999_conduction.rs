@@ -18,7 +18,7 @@ use crate::exact_sum::ExactSum;
 use crate::kernel::Kernel;
 use crate::math::Vector;
 use crate::params::WallGroup;
-use crate::particles::Kind;
+use crate::particles::{Kind, FLUID};
 use crate::physics::{eta2, laplacian_factor};
 
 /// What a neighbour of a fluid particle is to conduction.
@@ -90,18 +90,24 @@ impl Conduction {
         k_ij * t_ij * lap * inv_nn
     }
 
-    /// Add `term`, a pair's part of m dU_i/dt, to `q` unless j's kind `kind_j` is left out
-    /// for mirror pairs, and to `wall_heat` of j's group where j is an isothermal wall
-    /// particle.
+    /// Add pair (i, j)'s part of m dU_i/dt to i's sum `q`: `pair`'s term, unless j's kind
+    /// `kind_j` is left out for mirror pairs (then also to `wall_heat` of j's group where j is
+    /// an isothermal wall particle); for a fluid j, then the mirror terms through j's images
+    /// across the mirrored walls of i's `mask_i` (`mirrors_near`). Positions `x_i`, `x_j`;
+    /// k_ij, T_i - T_j = `t_ij`, the pair's `laplacian_factor` and 1/(n_i n_j) = `inv_nn`.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub fn add_pair(&self, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, term: f64) {
+    pub fn add_pair<K: Kernel>(&self, kernel: &K, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, mask_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, lap: f64, inv_nn: f64) {
         let partner = self.partner[kind_j as usize];
         if partner == Partner::Mirrored {
             return;
         }
+        let term = Self::pair(k_ij, t_ij, lap, inv_nn);
         *q += term;
-        if let Partner::Isothermal(g) = partner {
-            wall_heat[g].add(term);
+        match partner {
+            Partner::Isothermal(g) => wall_heat[g].add(term),
+            _ if mask_i != 0 && kind_j == FLUID => self.add_mirror_pairs(kernel, q, mask_i, x_i, x_j, k_ij, t_ij, inv_nn),
+            _ => {}
         }
     }
 
@@ -117,7 +123,7 @@ impl Conduction {
     /// with k_ij, T_i - T_j = `t_ij` and 1/(n_i n_j) = `inv_nn`; added to `q` wall by wall.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub fn add_mirror_pair<K: Kernel>(&self, kernel: &K, q: &mut f64, near_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, inv_nn: f64) {
+    fn add_mirror_pairs<K: Kernel>(&self, kernel: &K, q: &mut f64, near_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, inv_nn: f64) {
         for (g, wall) in self.mirrors.iter().enumerate() {
             if near_i & 1 << g == 0 {
                 continue;

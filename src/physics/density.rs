@@ -14,7 +14,9 @@ use crate::particles::{Particles, FLUID};
 /// pair visited once and added to both particles, self term first in a particle's own row.
 /// `sums` is scratch space, kept by the caller so that its memory is reused.
 pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params, sums: &mut Vec<f64>) {
-    // Each wall particle's weight once, not once per pair.
+    // Each wall particle's weight once, not once per pair. A fresh buffer, which the compiler
+    // knows does not overlap `sums`; kept as scratch beside it, the sums took 1.2-1.3 times as
+    // long, reloading the weights after every store.
     let weight: Vec<f64> = (0..p.len())
         .map(|j| match p.kind[j] {
             FLUID => 1.0,

@@ -248,25 +248,17 @@ impl PairTerms {
             }
             if let Some(c) = &self.conduction {
                 let (k_ij, t_ij) = (c.k_ij(v.cond, i, j), me.t - other.t);
-                let heat = Conduction::pair(k_ij, t_ij, lap, inv_nn);
                 if INTERIOR {
                     // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
+                    let heat = Conduction::pair(k_ij, t_ij, lap, inv_nn);
                     mine.heat += heat;
                     sums[j].heat -= heat;
                 } else {
                     if i_target {
-                        let q = &mut mine.heat;
-                        c.add_pair(q, wall_heat, v.kind[j], heat);
-                        if v.mirror_mask[i] != 0 && v.kind[j] == FLUID {
-                            c.add_mirror_pair(kernel, q, v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, inv_nn);
-                        }
+                        c.add_pair(kernel, &mut mine.heat, wall_heat, v.kind[j], v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, lap, inv_nn);
                     }
                     if j_target {
-                        let q = &mut sums[j].heat;
-                        c.add_pair(q, wall_heat, v.kind[i], -heat);
-                        if v.mirror_mask[j] != 0 && v.kind[i] == FLUID {
-                            c.add_mirror_pair(kernel, q, v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, inv_nn);
-                        }
+                        c.add_pair(kernel, &mut sums[j].heat, wall_heat, v.kind[i], v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, lap, inv_nn);
                     }
                 }
             }
