@@ -239,12 +239,17 @@ impl Domain for MpiDomain {
             keep[i] = false;
         }
         if self.size > 1 {
-            p.retain_owned(&keep);
+            // Most steps no particle leaves, and the columns stay as they are.
+            if keep.contains(&false) {
+                p.retain_owned(&keep);
+            }
+            let stayed = p.len();
             for buf in self.swap(&out, TAG_MIGRATE) {
                 p.push_packed(&buf, &fields);
             }
             p.n_owned = p.len();
-            for i in 0..p.n_owned {
+            // Those that stayed are inside; check the arrivals.
+            for i in stayed..p.n_owned {
                 let x = p.pos[i].x;
                 anyhow::ensure!(
                     x >= self.lo && x < self.hi,

@@ -21,8 +21,7 @@ impl ExactSum {
     /// Add one term.
     #[inline]
     pub fn add(&mut self, x: f64) {
-        let q = (x / self.scale * 2f64.powi(FRACTION_BITS)).round();
-        self.acc = self.acc.wrapping_add(q as i128);
+        self.acc = self.acc.wrapping_add(round_to_i128(x / self.scale * 2f64.powi(FRACTION_BITS)));
     }
 
     /// The accumulated integer, for reduction across ranks.
@@ -46,9 +45,52 @@ impl ExactSum {
     }
 }
 
+/// `q.round() as i128` (halves away from zero; NaN to 0, saturating past the range), formed
+/// from the bits of q: on x86-64 without SSE4.1 both of those are library calls, and a sum over
+/// every particle each step adds one term per particle.
+#[inline]
+fn round_to_i128(q: f64) -> i128 {
+    let bits = q.to_bits();
+    let fraction = bits & ((1u64 << 52) - 1);
+    let biased = ((bits >> 52) & 0x7ff) as i32;
+    let negative = bits >> 63 == 1;
+    // |q| = m 2^e with the 53-bit significand m (subnormals round to 0 below).
+    let (m, e) = (fraction | 1u64 << 52, biased - 1075);
+    let magnitude: i128 = match e {
+        _ if biased == 0x7ff && fraction != 0 => return 0,
+        // |q| >= 2^128: out of range, as the cast saturates.
+        75.. => return if negative { i128::MIN } else { i128::MAX },
+        0.. => (m as i128) << e,
+        // Add half of the last kept place, then drop the places below it.
+        -53..=-1 => ((m + (1u64 << (-e - 1))) >> -e) as i128,
+        _ => 0,
+    };
+    if negative { -magnitude } else { magnitude }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rounding_from_the_bits_is_the_standard_rounding() {
+        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994, 4503599627370495.5, 4503599627370497.0, 9007199254740993.0, 1e-310, f64::MIN_POSITIVE, 2f64.powi(126), -2f64.powi(126), 2f64.powi(127), -2f64.powi(127), 2f64.powi(128), f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MAX];
+        // Every exponent of the range with scattered significands, and their halves.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        for e in -60..=130 {
+            for _ in 0..200 {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                let m = 1.0 + (state >> 12) as f64 / 2f64.powi(52);
+                let v = m * 2f64.powi(e);
+                values.extend([v, -v, v.trunc() + 0.5, -(v.trunc() + 0.5)]);
+            }
+        }
+        for q in values {
+            assert_eq!(round_to_i128(q), q.round() as i128, "{q:e}");
+        }
+    }
 
     #[test]
     fn order_does_not_change_the_bits() {

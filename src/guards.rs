@@ -54,18 +54,20 @@ pub fn escaped(p: &Particles, prm: &Params) -> Option<String> {
 /// The first owned fluid particle with a non-finite velocity, acceleration, temperature or
 /// heating rate, or a number density outside `DENSITY_BOUNDS`.
 pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
+    // The bounds on n itself, so that no particle divides.
+    let n_bounds = DENSITY_BOUNDS.0 * prm.n0..=DENSITY_BOUNDS.1 * prm.n0;
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let finite = |name: &str, ok: bool| (!ok).then(|| format!("fluid particle {} has a non-finite {name}", p.gid[i]));
-        let ratio = p.n[i] / prm.n0;
         finite("velocity", p.vel.as_ref().map_or(true, |v| v[i].iter().all(|c| c.is_finite())))
             .or_else(|| finite("acceleration", p.acc.as_ref().map_or(true, |a| a[i].iter().all(|c| c.is_finite()))))
             .or_else(|| finite("temperature", p.temp.as_ref().map_or(true, |t| t[i].is_finite())))
             .or_else(|| finite("heating rate", p.energy_rate.as_ref().map_or(true, |r| r[i].is_finite())))
             .or_else(|| {
-                (!(DENSITY_BOUNDS.0..=DENSITY_BOUNDS.1).contains(&ratio)).then(|| {
+                (!n_bounds.contains(&p.n[i])).then(|| {
                     format!(
-                        "fluid particle {} has number density {ratio:.4} n0, outside [{}, {}] n0 (position {:?})",
+                        "fluid particle {} has number density {:.4} n0, outside [{}, {}] n0 (position {:?})",
                         p.gid[i],
+                        p.n[i] / prm.n0,
                         DENSITY_BOUNDS.0,
                         DENSITY_BOUNDS.1,
                         p.pos[i].as_slice()
