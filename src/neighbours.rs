@@ -212,11 +212,18 @@ impl Neighbours {
         }
         let cell = |x: &Vector| cell_of(x, &origin, radius);
         // The cells of the smallest and largest coordinates bound the grid (the cell index is
-        // monotonic in each coordinate).
+        // monotonic in each coordinate). Plain comparisons (the positions are finite) take half
+        // the time of nalgebra's `inf`/`sup`.
         let (mut least, mut most) = (Vector::repeat(f64::INFINITY), Vector::repeat(f64::NEG_INFINITY));
         for x in pos {
-            least = least.inf(x);
-            most = most.sup(x);
+            for d in 0..DIM {
+                if x[d] < least[d] {
+                    least[d] = x[d];
+                }
+                if x[d] > most[d] {
+                    most[d] = x[d];
+                }
+            }
         }
         let (lo, hi) = (cell(&least), cell(&most));
         let extent: [usize; DIM] = std::array::from_fn(|d| (hi[d] - lo[d] + 1) as usize);
