@@ -229,7 +229,16 @@ impl Domain for MpiDomain {
         let mut keep = vec![true; p.n_owned];
         for i in 0..p.n_owned {
             let x = p.pos[i].x;
-            let side = if x < self.lo { 0 } else if x >= self.hi { 1 } else { continue };
+            let side = if x < self.lo {
+                0
+            } else if x >= self.hi {
+                1
+            } else if x.is_nan() {
+                // Neither side, and not inside: only the arrivals are checked below.
+                anyhow::bail!("particle {} has a non-finite position x = {x}", p.gid[i]);
+            } else {
+                continue;
+            };
             anyhow::ensure!(
                 self.neighbours()[side].is_some(),
                 "particle {} at x = {x} left the domain",

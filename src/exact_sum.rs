@@ -58,7 +58,7 @@ fn round_to_i128(q: f64) -> i128 {
     let (m, e) = (fraction | 1u64 << 52, biased - 1075);
     let magnitude: i128 = match e {
         _ if biased == 0x7ff && fraction != 0 => return 0,
-        // |q| >= 2^128: out of range, as the cast saturates.
+        // |q| >= 2^127: out of range, as the cast saturates.
         75.. => return if negative { i128::MIN } else { i128::MAX },
         0.. => (m as i128) << e,
         // Add half of the last kept place, then drop the places below it.
@@ -74,7 +74,7 @@ mod tests {
 
     #[test]
     fn rounding_from_the_bits_is_the_standard_rounding() {
-        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994, 4503599627370495.5, 4503599627370497.0, 9007199254740993.0, 1e-310, f64::MIN_POSITIVE, 2f64.powi(126), -2f64.powi(126), 2f64.powi(127), -2f64.powi(127), 2f64.powi(128), f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MAX];
+        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994, 4503599627370495.5, 4503599627370497.0, 9007199254740993.0, 1e-310, f64::MIN_POSITIVE, 2f64.powi(126), -2f64.powi(126), 2f64.powi(127), -2f64.powi(127), 2f64.powi(128), 2f64.powi(127).next_down(), -2f64.powi(127).next_down(), -1e-310, -f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MAX];
         // Every exponent of the range with scattered significands, and their halves.
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
         for e in -60..=130 {
