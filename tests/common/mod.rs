@@ -15,14 +15,22 @@ pub fn case(name: &str) -> String {
 }
 
 pub fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("binary runs")
+    Command::new(BIN).args(args).env_remove(FILE_LOCKING).output().expect("binary runs")
 }
+
+/// `scripts/test.sh` runs the tests with HDF5 file locking off in the test process (this
+/// variable FALSE) and removes it for the code under test, which locks its files as in a real
+/// run. The HDF5 library opens files without close-on-exec, so a file a test has open, while
+/// another test starts a run, stays open in that run's processes after the test closes it, and
+/// with it the file's lock: a later run then could not open it ("unable to lock file").
+const FILE_LOCKING: &str = "HDF5_USE_FILE_LOCKING";
 
 fn mpirun_command(n: usize, args: &[&str]) -> Command {
     let mut c = Command::new("timeout");
     c.arg("300")
         .args(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", &n.to_string(), BIN])
         .args(args)
+        .env_remove(FILE_LOCKING)
         .env("OMPI_MCA_btl", "self,vader")
         .env("OMPI_MCA_pml", "ob1")
         .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none");
