@@ -226,7 +226,7 @@ impl Domain for MpiDomain {
         let fields = p.fields();
         // Migration.
         let mut out = [Vec::new(), Vec::new()];
-        let mut keep = vec![true; p.n_owned];
+        let mut leaving = Vec::new();
         for i in 0..p.n_owned {
             let x = p.pos[i].x;
             let side = if x < self.lo {
@@ -245,11 +245,13 @@ impl Domain for MpiDomain {
                 p.gid[i]
             );
             p.pack(i, &fields, &mut out[side]);
-            keep[i] = false;
+            leaving.push(i);
         }
         if self.size > 1 {
             // Most steps no particle leaves, and the columns stay as they are.
-            if keep.contains(&false) {
+            if !leaving.is_empty() {
+                let mut keep = vec![true; p.n_owned];
+                leaving.iter().for_each(|&i| keep[i] = false);
                 p.retain_owned(&keep);
             }
             let stayed = p.len();

@@ -90,11 +90,15 @@ impl Conduction {
         k_ij * t_ij * lap * inv_nn
     }
 
-    /// Add pair (i, j)'s part of m dU_i/dt to i's sum `q`: `pair`'s term, unless j's kind
-    /// `kind_j` is left out for mirror pairs (then also to `wall_heat` of j's group where j is
-    /// an isothermal wall particle); for a fluid j, then the mirror terms through j's images
-    /// across the mirrored walls of i's `mask_i` (`mirrors_near`). Positions `x_i`, `x_j`;
-    /// k_ij, T_i - T_j = `t_ij`, the pair's `laplacian_factor` and 1/(n_i n_j) = `inv_nn`.
+    /// Add pair (i, j)'s part of m dU_i/dt to i's sum `q`, by j's kind `kind_j`:
+    /// - a wall particle of a mirrored adiabatic wall: nothing (the mirror terms stand for it);
+    /// - an isothermal wall particle: `pair`'s term, also added to `wall_heat` of j's group;
+    /// - a fluid particle: `pair`'s term, then the mirror terms through j's images across the
+    ///   mirrored walls of i's `mask_i` (`mirrors_near`);
+    /// - any other: `pair`'s term.
+    ///
+    /// Positions `x_i`, `x_j`; k_ij, T_i - T_j = `t_ij`, the pair's `laplacian_factor` and
+    /// 1/(n_i n_j) = `inv_nn`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     pub fn add_pair<K: Kernel>(&self, kernel: &K, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, mask_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, lap: f64, inv_nn: f64) {

@@ -1,9 +1,9 @@
 //! Every pair term a case calls for, summed in one pass over the pairs: each pair's
 //! separation, distance and kernel values and both particles' fields are loaded once for all
-//! of them, and each term but shifting is computed once for both particles of the pair. The pressure,
-//! viscous, artificial-viscosity and conduction terms are antisymmetric, term_ji = -term_ij,
-//! and exactly so in floating point (they are products of r_ij, v_ij or T_i - T_j with factors
-//! formed the same way from either end), so j takes the negative of i's. Each term keeps its
+//! of them, and each term but shifting is computed once for both particles of the pair. The
+//! pressure, viscous, artificial-viscosity and conduction terms are antisymmetric,
+//! term_ji = -term_ij, and exactly so in floating point (they are products of r_ij, v_ij or
+//! T_i - T_j with factors formed the same way from either end), so j takes the negative of i's. Each term keeps its
 //! own sum per particle, filled in the global order of the partners (see `neighbours`), so the
 //! result is that of summing the terms one after another over each particle's neighbour list.
 
