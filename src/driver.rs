@@ -58,6 +58,8 @@ pub struct Summary {
     pub velocity_unit: f64,
     /// Fluid particles x steps of this invocation / wall seconds of its time loop.
     pub particle_updates_per_second: f64,
+    /// The instruction set the search and the pair terms ran in (`simd::Isa`, on rank 0).
+    pub simd: &'static str,
     /// de Vahl Davis's values for this Ra, if tabulated.
     pub reference: Option<Reference>,
     /// Lid-driven cavity (only the top wall moving, no heat) at Re = 100: centre-line errors
@@ -252,6 +254,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         x_v_max: maxima.x_v_max / prm.length,
         velocity_unit: 1.0 / unit_v,
         particle_updates_per_second: fluid as f64 * (solver.step - first_step) as f64 / loop_seconds.max(1e-9),
+        simd: crate::simd::isa().name(),
         reference: reference_for(prm.rayleigh, prm.prandtl),
         lid_driven,
         stage_seconds,

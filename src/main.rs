@@ -78,7 +78,7 @@ fn main() {
             thermosph::stop::install();
             let world = universe.world();
             let rank = world.rank();
-            let result = load(&case, &sets).and_then(|(_, prm, text, _)| {
+            let result = thermosph::simd::Isa::from_env().and_then(|_| load(&case, &sets)).and_then(|(_, prm, text, _)| {
                 driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps, restart })
             });
             match result {

@@ -14,7 +14,7 @@ use crate::kernel::Kernel;
 use crate::math::{Vector, DIM};
 use crate::particles::{Kind, FLUID};
 use crate::physics::{eta2, laplacian_factor};
-use crate::simd;
+use crate::simd::{self, Filter};
 
 /// The pairs, one row per particle in the global order, and the full neighbour lists of the
 /// owned wall particles, which besides their pairs gather one-sided sums over their fluid
@@ -67,9 +67,9 @@ impl Rows {
     /// Append to the open row the candidates `idx` (at `coords`) within sqrt(`r2`) of `xi`.
     ///
     /// # Safety
-    /// `WIDE` only where `simd::wide()` holds.
+    /// The CPU must have `F`'s instruction set.
     #[inline(always)]
-    unsafe fn keep<const WIDE: bool>(&mut self, len: &mut usize, xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM]) {
+    unsafe fn keep<F: Filter>(&mut self, len: &mut usize, xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM]) {
         // The buffers grow ahead of `len` by at least the candidates (and the filter's slack),
         // and by 1/32 at a time, so that they stay close to the pair count.
         if *len + idx.len() + simd::SLACK > self.list.len() {
@@ -78,7 +78,7 @@ impl Rows {
             self.w.resize(grown, 0.0);
         }
         // The squared distances go where W_ij replaces them in `finish`.
-        *len += simd::keep_within_support::<WIDE>(xi, r2, idx, coords, &mut self.list[*len..], &mut self.w[*len..]);
+        *len += F::keep(xi, r2, idx, coords, &mut self.list[*len..], &mut self.w[*len..]);
     }
 
     /// Close the open row at `len` entries.
@@ -174,33 +174,48 @@ impl Neighbours {
         !self.pairs.start.is_empty()
     }
 
-    /// `build` into the existing buffers; on a CPU with AVX-512 its wide form, which gives
-    /// bitwise the same lists and kernel values.
+    /// `build` into the existing buffers, compiled for the instruction set `simd::isa()`
+    /// chose; every set gives bitwise the same lists and kernel values.
     pub fn rebuild<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
+        // SAFETY: `isa()` takes only a set the CPU has.
         #[cfg(target_arch = "x86_64")]
-        if simd::wide() {
-            // SAFETY: `wide()` checked that the CPU has the features.
-            return unsafe { self.rebuild_avx512(kernel, pos, gid, kind, n_owned, origin) };
+        match simd::isa() {
+            simd::Isa::Avx512 => return unsafe { self.rebuild_avx512(kernel, pos, gid, kind, n_owned, origin) },
+            simd::Isa::Avx2 => return unsafe { self.rebuild_avx2(kernel, pos, gid, kind, n_owned, origin) },
+            simd::Isa::Scalar => {}
         }
-        self.rebuild_with::<K, false>(kernel, pos, gid, kind, n_owned, origin)
+        // SAFETY: the scalar filter runs anywhere.
+        unsafe { self.rebuild_with::<K, simd::Scalar>(kernel, pos, gid, kind, n_owned, origin) }
     }
 
-    /// `rebuild_with` compiled for AVX-512: the wide candidate filter, and wider vectors in the
+    /// `rebuild_with` compiled for AVX-512: its candidate filter, and wider vectors in the
     /// kernel pass (Rust does not contract a * b + c into a fused multiply-add, so the values
     /// are bitwise those of the scalar build).
     ///
     /// # Safety
-    /// The CPU must have what `simd::wide()` checks.
+    /// The CPU must have AVX-512 F and VL and POPCNT.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
     unsafe fn rebuild_avx512<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
-        self.rebuild_with::<K, true>(kernel, pos, gid, kind, n_owned, origin)
+        self.rebuild_with::<K, simd::Avx512>(kernel, pos, gid, kind, n_owned, origin)
     }
 
-    /// The search itself, with the wide candidate filter if `WIDE` (which `rebuild` sets only
-    /// where `simd::wide()` holds).
+    /// `rebuild_with` compiled for AVX2, as `rebuild_avx512`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and POPCNT.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,popcnt")]
+    unsafe fn rebuild_avx2<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
+        self.rebuild_with::<K, simd::Avx2>(kernel, pos, gid, kind, n_owned, origin)
+    }
+
+    /// The search itself, with `F`'s candidate filter.
+    ///
+    /// # Safety
+    /// The CPU must have `F`'s instruction set.
     #[inline(always)]
-    fn rebuild_with<K: Kernel, const WIDE: bool>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
+    unsafe fn rebuild_with<K: Kernel, F: Filter>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
         let radius = kernel.support();
         self.pairs.clear();
         self.walls.clear();
@@ -295,8 +310,7 @@ impl Neighbours {
                 let own = row + 1..stencil[own_row].end;
                 for r in std::iter::once(own).chain(stencil[own_row + 1..].iter().cloned()) {
                     let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
-                    // SAFETY: `WIDE` as `rebuild` chose it.
-                    unsafe { self.pairs.keep::<WIDE>(&mut len, &pos[i], r2, &self.sorted[r], coords) };
+                    self.pairs.keep::<F>(&mut len, &pos[i], r2, &self.sorted[r], coords);
                 }
                 if i >= n_owned {
                     // A halo particle keeps its owned partners only.
@@ -313,8 +327,7 @@ impl Neighbours {
                 } else if kind[i] != FLUID {
                     for r in stencil.iter().cloned() {
                         let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
-                        // SAFETY: as above.
-                        unsafe { self.walls.keep::<WIDE>(&mut wall_len, &pos[i], r2, &self.sorted[r], coords) };
+                        self.walls.keep::<F>(&mut wall_len, &pos[i], r2, &self.sorted[r], coords);
                     }
                     self.walls.end_row(wall_len);
                     self.wall_rows.push(i as u32);

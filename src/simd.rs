@@ -1,60 +1,186 @@
-//! The neighbour search's candidate filter in two forms that give bitwise the same lists: a
-//! scalar loop for any CPU, and an AVX-512 one (eight candidates per instruction, kept
-//! candidates packed by a compress) chosen at run time where the CPU has it, so that one binary
-//! serves a workstation and a cluster's compute nodes alike.
+//! The instruction sets the hot loops are compiled for, and the neighbour search's candidate
+//! filter in a form for each: a scalar loop for any CPU, an AVX2 one (four candidates per
+//! instruction, kept candidates packed by a permutation from a table) and an AVX-512 one
+//! (eight per instruction, packed by a compress). The best the CPU has is chosen at run time,
+//! so that one binary serves a workstation and a cluster's compute nodes alike; every form
+//! gives bitwise the same lists.
 
 use crate::math::{Vector, DIM};
 
-/// Extra entries the output buffers of `keep_within_support` need past the candidates:
-/// the wide form writes whole vectors.
+/// Extra entries the output buffers of `Filter::keep` need past the candidates: the vector
+/// forms write whole vectors.
 pub const SLACK: usize = 8;
 
-/// Whether this CPU runs the AVX-512 form (checked once, then cached by the standard library).
-#[inline]
-pub fn wide() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512vl") && is_x86_feature_detected!("popcnt")
+/// An instruction set the hot loops are compiled for, from the least to the most capable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Isa {
+    /// x86-64's baseline (SSE2), or any other architecture.
+    Scalar,
+    /// AVX2 with POPCNT.
+    Avx2,
+    /// AVX-512 F and VL with POPCNT.
+    Avx512,
+}
+
+impl Isa {
+    /// The name `THERMOSPH_SIMD` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Isa::Scalar => "scalar",
+            Isa::Avx2 => "avx2",
+            Isa::Avx512 => "avx512",
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+
+    /// The most capable set this CPU has.
+    pub fn detected() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let popcnt = is_x86_feature_detected!("popcnt");
+            if popcnt && is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512vl") {
+                return Isa::Avx512;
+            }
+            if popcnt && is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Scalar
+    }
+
+    /// The set named by `THERMOSPH_SIMD` (`scalar`, `avx2` or `avx512`), which may take a less
+    /// capable set than the CPU has (to compare the forms), else the detected one.
+    pub fn from_env() -> anyhow::Result<Isa> {
+        let detected = Isa::detected();
+        let Ok(name) = std::env::var(ENV) else { return Ok(detected) };
+        let all = [Isa::Scalar, Isa::Avx2, Isa::Avx512];
+        let Some(&isa) = all.iter().find(|i| i.name() == name) else {
+            anyhow::bail!("{ENV} = {name:?} is not one of \"scalar\", \"avx2\", \"avx512\"");
+        };
+        anyhow::ensure!(isa <= detected, "{ENV} = {name:?} asks for more than this CPU has (it has {:?})", detected.name());
+        Ok(isa)
     }
 }
 
-/// Of the candidates `idx` at coordinates `coords` (one slice per dimension), write those
-/// with |x_i - x_j|^2 < r2 to the front of `list`, and their squared distances to the same
-/// places of `d2`, in candidate order; return how many. `list` and `d2` hold at least
-/// `idx.len() + SLACK` entries. `WIDE` takes the AVX-512 form.
-///
-/// # Safety
-/// `WIDE` only where `wide()` holds.
-#[inline(always)]
-pub unsafe fn keep_within_support<const WIDE: bool>(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
-    assert!(coords.iter().all(|c| c.len() == idx.len()) && list.len() >= idx.len() + SLACK && d2.len() >= idx.len() + SLACK);
-    #[cfg(target_arch = "x86_64")]
-    if WIDE {
-        // SAFETY: the caller's `WIDE` vouches for the CPU; the lengths are checked above.
-        return keep_within_support_avx512(xi, r2, idx, coords, list, d2);
-    }
-    keep_within_support_scalar(xi, r2, idx, coords, list, d2)
+/// The environment variable that picks the instruction set.
+pub const ENV: &str = "THERMOSPH_SIMD";
+
+/// The chosen instruction set: `Isa::from_env`, read once (the program checks it at start-up,
+/// so that a bad value stops it with a message before this panics).
+pub fn isa() -> Isa {
+    static CHOSEN: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+    *CHOSEN.get_or_init(|| Isa::from_env().unwrap_or_else(|e| panic!("{e:#}")))
+}
+
+/// The candidate filter of one instruction set.
+pub trait Filter {
+    /// Of the candidates `idx` at coordinates `coords` (one slice per dimension), write those
+    /// with |x_i - x_j|^2 < r2 to the front of `list`, and their squared distances to the
+    /// same places of `d2`, in candidate order; return how many. `list` and `d2` hold at
+    /// least `idx.len() + SLACK` entries.
+    ///
+    /// # Safety
+    /// The CPU must have the filter's instruction set.
+    unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize;
 }
 
 /// The scalar form: every candidate is written, and kept by advancing the count only when it
 /// lies inside, so there is no branch on the distance (which a random lattice makes
 /// unpredictable).
-#[inline(always)]
-fn keep_within_support_scalar(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
-    let mut kept = 0;
-    for (k, &j) in idx.iter().enumerate() {
-        let mut s = 0.0;
-        for d in 0..DIM {
-            let e = xi[d] - coords[d][k];
-            s += e * e;
+pub struct Scalar;
+
+impl Filter for Scalar {
+    #[inline(always)]
+    unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+        check_lengths(idx, coords, list, d2);
+        let mut kept = 0;
+        for (k, &j) in idx.iter().enumerate() {
+            let mut s = 0.0;
+            for d in 0..DIM {
+                let e = xi[d] - coords[d][k];
+                s += e * e;
+            }
+            list[kept] = j;
+            d2[kept] = s;
+            kept += (s < r2) as usize;
         }
-        list[kept] = j;
-        d2[kept] = s;
-        kept += (s < r2) as usize;
+        kept
+    }
+}
+
+#[inline(always)]
+fn check_lengths(idx: &[u32], coords: [&[f64]; DIM], list: &[u32], d2: &[f64]) {
+    assert!(coords.iter().all(|c| c.len() == idx.len()) && list.len() >= idx.len() + SLACK && d2.len() >= idx.len() + SLACK);
+}
+
+/// The AVX2 form: four candidates at a time, the same operations in the same order as the
+/// scalar form (so the same squared distances). The last vector loads only the candidates
+/// left. The kept lanes' bits index a table of permutations that pack them to the front,
+/// which are stored as whole vectors (hence `SLACK`).
+#[cfg(target_arch = "x86_64")]
+pub struct Avx2;
+
+/// For each 4-bit mask of kept lanes, the 32-bit lanes that pack them to the front: of the
+/// squared distances (two 32-bit lanes per f64) and of the indices.
+#[cfg(target_arch = "x86_64")]
+const PACK: [([i32; 8], [i32; 8]); 16] = {
+    let mut t = [([0; 8], [0; 8]); 16];
+    let mut mask = 0;
+    while mask < 16 {
+        let (mut kept, mut lane) = (0, 0);
+        while lane < 4 {
+            if mask & (1 << lane) != 0 {
+                t[mask].0[2 * kept] = 2 * lane as i32;
+                t[mask].0[2 * kept + 1] = 2 * lane as i32 + 1;
+                t[mask].1[kept] = lane as i32;
+                kept += 1;
+            }
+            lane += 1;
+        }
+        mask += 1;
+    }
+    t
+};
+
+#[cfg(target_arch = "x86_64")]
+impl Filter for Avx2 {
+    #[inline(always)]
+    unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+        check_lengths(idx, coords, list, d2);
+        keep_avx2(xi, r2, idx, coords, list, d2)
+    }
+}
+
+/// # Safety
+/// The CPU must have AVX2 and POPCNT; the lengths as `check_lengths` checks.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+#[inline]
+unsafe fn keep_avx2(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+    use std::arch::x86_64::*;
+    let r2v = _mm256_set1_pd(r2);
+    let lane_numbers = _mm256_setr_epi64x(0, 1, 2, 3);
+    let mut kept = 0;
+    let mut k = 0;
+    while k < idx.len() {
+        // All ones in the lanes that hold a candidate.
+        let lanes = _mm256_cmpgt_epi64(_mm256_set1_epi64x((idx.len() - k) as i64), lane_numbers);
+        let mut s = _mm256_setzero_pd();
+        for d in 0..DIM {
+            let x = _mm256_maskload_pd(coords[d].as_ptr().add(k), lanes);
+            let e = _mm256_sub_pd(_mm256_set1_pd(xi[d]), x);
+            s = _mm256_add_pd(s, _mm256_mul_pd(e, e));
+        }
+        let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, r2v), _mm256_castsi256_pd(lanes));
+        let mask = _mm256_movemask_pd(inside) as usize;
+        let (pack_d2, pack_j) = &PACK[mask];
+        // The indices' lanes: the low 32 bits of each 64-bit lane mask.
+        let j = _mm_maskload_epi32(idx.as_ptr().add(k) as *const i32, _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(lanes, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0))));
+        let packed_s = _mm256_permutevar8x32_epi32(_mm256_castpd_si256(s), _mm256_loadu_si256(pack_d2.as_ptr() as *const __m256i));
+        _mm256_storeu_si256(d2.as_mut_ptr().add(kept) as *mut __m256i, packed_s);
+        let packed_j = _mm256_permutevar8x32_epi32(_mm256_castsi128_si256(j), _mm256_loadu_si256(pack_j.as_ptr() as *const __m256i));
+        _mm_storeu_si128(list.as_mut_ptr().add(kept) as *mut __m128i, _mm256_castsi256_si128(packed_j));
+        kept += mask.count_ones() as usize;
+        k += 4;
     }
     kept
 }
@@ -62,14 +188,24 @@ fn keep_within_support_scalar(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]
 /// The AVX-512 form: eight candidates at a time, the same operations in the same order as
 /// the scalar form (so the same squared distances), kept lanes packed to the front with a
 /// compress and stored as whole vectors (hence `SLACK`).
-///
+#[cfg(target_arch = "x86_64")]
+pub struct Avx512;
+
+#[cfg(target_arch = "x86_64")]
+impl Filter for Avx512 {
+    #[inline(always)]
+    unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+        check_lengths(idx, coords, list, d2);
+        keep_avx512(xi, r2, idx, coords, list, d2)
+    }
+}
+
 /// # Safety
-/// The CPU must have AVX-512 F and VL and POPCNT; `coords` as long as `idx`, `list` and `d2` at least
-/// `idx.len() + SLACK` long.
+/// The CPU must have AVX-512 F and VL and POPCNT; the lengths as `check_lengths` checks.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,popcnt")]
 #[inline]
-unsafe fn keep_within_support_avx512(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+unsafe fn keep_avx512(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
     use std::arch::x86_64::*;
     let r2v = _mm512_set1_pd(r2);
     let mut kept = 0;
@@ -97,14 +233,25 @@ unsafe fn keep_within_support_avx512(xi: &Vector, r2: f64, idx: &[u32], coords: 
 mod tests {
     use super::*;
 
-    /// Both forms keep the same candidates with bitwise the same squared distances, for every
-    /// tail length (the wide form's masked last vector), with candidates exactly on the support
-    /// radius among them (offsets on a grid of 1/8, exact in binary), which the comparison must
-    /// leave out.
+    /// Of the candidates `idx` at `coords`, what `F` keeps: the indices and the bits of the
+    /// squared distances.
+    fn kept<F: Filter>(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM]) -> (Vec<u32>, Vec<u64>) {
+        let n = idx.len();
+        let (mut list, mut d2) = (vec![0u32; n + SLACK], vec![0.0; n + SLACK]);
+        // SAFETY: the caller checked the CPU; the lengths are those `check_lengths` checks.
+        let k = unsafe { F::keep(xi, r2, idx, coords, &mut list, &mut d2) };
+        (list[..k].to_vec(), d2[..k].iter().map(|d| d.to_bits()).collect())
+    }
+
+    /// Every form this CPU has keeps the same candidates as the scalar one, with bitwise the
+    /// same squared distances, for every tail length (the masked last vector), with candidates
+    /// exactly on the support radius among them (offsets on a grid of 1/8, exact in binary),
+    /// which the comparison must leave out.
     #[test]
-    fn wide_and_scalar_filters_agree() {
-        if !wide() {
-            eprintln!("no AVX-512 on this CPU: only the scalar form runs");
+    fn vector_and_scalar_filters_agree() {
+        let isa = Isa::detected();
+        if isa == Isa::Scalar {
+            eprintln!("no AVX2 on this CPU: only the scalar form runs");
             return;
         }
         let xi = Vector::new(0.5, -0.25);
@@ -115,16 +262,13 @@ mod tests {
             let offset = |k: usize, d: usize| (if d == 0 { (k * 2654435761) % 7 } else { (k / 7) % 7 }) as f64 / 8.0 - 0.375;
             let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| xi[d] + offset(k, d)).collect());
             let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
-            let (mut la, mut da) = (vec![0u32; n + SLACK], vec![0.0; n + SLACK]);
-            let (mut lb, mut db) = (la.clone(), da.clone());
-            let ka = keep_within_support_scalar(&xi, r2, &idx, c, &mut la, &mut da);
-            // SAFETY: `wide()` holds, and the lengths are those `keep_within_support` checks.
-            let kb = unsafe { keep_within_support_avx512(&xi, r2, &idx, c, &mut lb, &mut db) };
-            assert_eq!(ka, kb, "{n} candidates");
+            let scalar = kept::<Scalar>(&xi, r2, &idx, c);
             let on_radius = (0..n).filter(|&k| (0..DIM).map(|d| offset(k, d).powi(2)).sum::<f64>() == r2).count();
-            assert!(n < 20 || (ka > 0 && ka < n && on_radius > 0), "the test lattice should keep some, drop some, and touch the radius");
-            assert_eq!(la[..ka], lb[..kb], "{n} candidates");
-            assert!(da[..ka].iter().zip(&db[..kb]).all(|(a, b)| a.to_bits() == b.to_bits()), "{n} candidates");
+            assert!(n < 20 || (!scalar.0.is_empty() && scalar.0.len() < n && on_radius > 0), "the test lattice should keep some, drop some, and touch the radius");
+            assert_eq!(kept::<Avx2>(&xi, r2, &idx, c), scalar, "AVX2, {n} candidates");
+            if isa == Isa::Avx512 {
+                assert_eq!(kept::<Avx512>(&xi, r2, &idx, c), scalar, "AVX-512, {n} candidates");
+            }
         }
     }
 }

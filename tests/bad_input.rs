@@ -70,8 +70,9 @@ fn every_malformed_case_is_rejected_naming_key_value_and_line() {
     }
 }
 
-/// More ranks than strips of at least the kernel support fit, and an output folder that cannot
-/// be written: the run exits non-zero at once with the reason.
+/// More ranks than strips of at least the kernel support fit, an output folder that cannot be
+/// written, and an unknown instruction set in `THERMOSPH_SIMD`: the run exits non-zero at once
+/// with the reason.
 #[test]
 fn impossible_runs_are_rejected_with_the_reason() {
     let out = mpirun(4, &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", tmp("ranks").to_str().unwrap(), "--set", "resolution.nx=4", "--max-steps", "2"]);
@@ -83,6 +84,10 @@ fn impossible_runs_are_rejected_with_the_reason() {
     let out = mpirun(2, &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", file.join("sub").to_str().unwrap(), "--max-steps", "2"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("creating") && err.contains("sub"), "{err}");
+
+    let out = mpirun_with(2, &[("THERMOSPH_SIMD", "sse9")], &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", tmp("isa").to_str().unwrap(), "--max-steps", "2"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("THERMOSPH_SIMD = \"sse9\"") && err.contains("\"avx2\""), "{err}");
 }
 
 /// An error on one rank only (rank 0 cannot write summary.json, where a folder of that name

@@ -1,7 +1,7 @@
 //! Bitwise reproducibility: the same case on 1, 2, 3 and 4 ranks (oversubscribed on small
 //! machines) gives identical snapshots, dataset by dataset in global-id order, and so does a
 //! repeated run. Neighbour order, reductions and diagnostics do not depend on the
-//! decomposition.
+//! decomposition, nor on the instruction set the hot loops run in.
 
 mod common;
 use common::*;
@@ -68,4 +68,28 @@ fn other_scenes_and_repeated_runs_are_bitwise_identical() {
     assert_identical(&te, "thermal-expansion cavity");
     let four = summary(&te[2]);
     assert!(four["rebalances"].as_u64().unwrap() > 0, "the strips were never re-cut: {}", four["max_load_imbalance"]);
+}
+
+/// The seed cavity (30 x 30, 500 steps, 2 ranks) in every instruction set this CPU has
+/// (`THERMOSPH_SIMD`: the scalar forms, AVX2, AVX-512) gives identical snapshots, and each
+/// run's summary names the set it ran in.
+#[test]
+fn every_instruction_set_gives_identical_snapshots() {
+    let mut dirs = Vec::new();
+    let mut sets = Vec::new();
+    for isa in ["scalar", "avx2", "avx512"] {
+        let dir = tmp(&format!("isa-{isa}"));
+        let out = mpirun_with(2, &[("THERMOSPH_SIMD", isa)], &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", dir.to_str().unwrap(), "--max-steps", "500", "--set", "resolution.nx=30"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        if !out.status.success() {
+            // The CPU lacks it: then it must say so, and lack every set after it.
+            assert!(err.contains("THERMOSPH_SIMD = \"") && err.contains("asks for more than this CPU has"), "{isa}: {err}");
+            break;
+        }
+        assert_eq!(summary(&dir)["simd"], isa, "the summary names the set");
+        dirs.push(dir);
+        sets.push(isa);
+    }
+    assert!(dirs.len() >= 2 || cfg!(not(target_arch = "x86_64")), "only {sets:?} ran: this test needs an x86-64 CPU with AVX2");
+    assert_identical(&dirs, &format!("instruction sets {sets:?}"));
 }

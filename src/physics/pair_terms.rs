@@ -140,10 +140,12 @@ impl PairTerms {
     /// direction, add the forces to the acceleration and the heating to dU/dt, and add each
     /// isothermal wall group's heat flow into the fluid to `wall_heat`.
     pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
+        // SAFETY: `isa()` takes only a set the CPU has.
         #[cfg(target_arch = "x86_64")]
-        if crate::simd::wide() {
-            // SAFETY: `wide()` checked that the CPU has the features.
-            return unsafe { self.evaluate_avx512(kernel, p, nb, wall_heat, scratch) };
+        match crate::simd::isa() {
+            crate::simd::Isa::Avx512 => return unsafe { self.evaluate_avx512(kernel, p, nb, wall_heat, scratch) },
+            crate::simd::Isa::Avx2 => return unsafe { self.evaluate_avx2(kernel, p, nb, wall_heat, scratch) },
+            crate::simd::Isa::Scalar => {}
         }
         self.evaluate_with(kernel, p, nb, wall_heat, scratch)
     }
@@ -153,10 +155,21 @@ impl PairTerms {
     /// multiply-adds).
     ///
     /// # Safety
-    /// The CPU must have what `simd::wide()` checks.
+    /// The CPU must have AVX-512 F and VL and POPCNT.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
     unsafe fn evaluate_avx512<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
+        self.evaluate_with(kernel, p, nb, wall_heat, scratch)
+    }
+
+    /// `evaluate_with` compiled for AVX2 (three-operand instructions, 256-bit vectors);
+    /// bitwise the same results.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and POPCNT.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,popcnt")]
+    unsafe fn evaluate_avx2<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
         self.evaluate_with(kernel, p, nb, wall_heat, scratch)
     }
 

@@ -26,6 +26,10 @@ pub fn run(args: &[&str]) -> Output {
 const FILE_LOCKING: &str = "HDF5_USE_FILE_LOCKING";
 
 fn mpirun_command(n: usize, args: &[&str]) -> Command {
+    mpirun_command_with(n, &[], args)
+}
+
+fn mpirun_command_with(n: usize, envs: &[(&str, &str)], args: &[&str]) -> Command {
     let mut c = Command::new("timeout");
     c.arg("300")
         .args(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", &n.to_string(), BIN])
@@ -33,13 +37,19 @@ fn mpirun_command(n: usize, args: &[&str]) -> Command {
         .env_remove(FILE_LOCKING)
         .env("OMPI_MCA_btl", "self,vader")
         .env("OMPI_MCA_pml", "ob1")
-        .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none");
+        .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
+        .envs(envs.iter().copied());
     c
 }
 
 /// `mpirun -n N thermosph ...` with a timeout, so that a hung collective fails the test.
 pub fn mpirun(n: usize, args: &[&str]) -> Output {
     mpirun_command(n, args).output().expect("mpirun runs")
+}
+
+/// `mpirun` with extra environment variables (the ranks inherit them).
+pub fn mpirun_with(n: usize, envs: &[(&str, &str)], args: &[&str]) -> Output {
+    mpirun_command_with(n, envs, args).output().expect("mpirun runs")
 }
 
 /// `mpirun` started in the background (its own process group), output discarded.
