@@ -158,12 +158,13 @@ impl Filter for Avx2 {
 unsafe fn keep_avx2(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
     use std::arch::x86_64::*;
     let r2v = _mm256_set1_pd(r2);
-    let lane_numbers = _mm256_setr_epi64x(0, 1, 2, 3);
+    let (lanes_64, lanes_32) = (_mm256_setr_epi64x(0, 1, 2, 3), _mm_setr_epi32(0, 1, 2, 3));
     let mut kept = 0;
     let mut k = 0;
     while k < idx.len() {
-        // All ones in the lanes that hold a candidate.
-        let lanes = _mm256_cmpgt_epi64(_mm256_set1_epi64x((idx.len() - k) as i64), lane_numbers);
+        // All ones in the lanes that hold a candidate, of 64 bits (coordinates) and of 32 (indices).
+        let left = (idx.len() - k).min(4);
+        let lanes = _mm256_cmpgt_epi64(_mm256_set1_epi64x(left as i64), lanes_64);
         let mut s = _mm256_setzero_pd();
         for d in 0..DIM {
             let x = _mm256_maskload_pd(coords[d].as_ptr().add(k), lanes);
@@ -173,8 +174,7 @@ unsafe fn keep_avx2(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], li
         let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, r2v), _mm256_castsi256_pd(lanes));
         let mask = _mm256_movemask_pd(inside) as usize;
         let (pack_d2, pack_j) = &PACK[mask];
-        // The indices' lanes: the low 32 bits of each 64-bit lane mask.
-        let j = _mm_maskload_epi32(idx.as_ptr().add(k) as *const i32, _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(lanes, _mm256_setr_epi32(0, 2, 4, 6, 0, 0, 0, 0))));
+        let j = _mm_maskload_epi32(idx.as_ptr().add(k) as *const i32, _mm_cmpgt_epi32(_mm_set1_epi32(left as i32), lanes_32));
         let packed_s = _mm256_permutevar8x32_epi32(_mm256_castpd_si256(s), _mm256_loadu_si256(pack_d2.as_ptr() as *const __m256i));
         _mm256_storeu_si256(d2.as_mut_ptr().add(kept) as *mut __m256i, packed_s);
         let packed_j = _mm256_permutevar8x32_epi32(_mm256_castsi128_si256(j), _mm256_loadu_si256(pack_j.as_ptr() as *const __m256i));
