@@ -63,7 +63,7 @@ fn load(path: &PathBuf, sets: &[String]) -> Result<(case::Case, params::Params, 
 fn main() {
     let cli = Cli::parse();
     match cli.command {
-        Command::Check { case, sets } => match load(&case, &sets) {
+        Command::Check { case, sets } => match thermosph::simd::init().and_then(|_| load(&case, &sets)) {
             Ok((c, prm, _, text)) => {
                 print!("{}", thermosph::check::describe(&c, &prm, &text, &set_keys(&sets)))
             }
@@ -78,7 +78,7 @@ fn main() {
             thermosph::stop::install();
             let world = universe.world();
             let rank = world.rank();
-            let result = thermosph::simd::Isa::from_env().and_then(|_| load(&case, &sets)).and_then(|(_, prm, text, _)| {
+            let result = thermosph::simd::init().and_then(|_| load(&case, &sets)).and_then(|(_, prm, text, _)| {
                 driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps, restart })
             });
             match result {

@@ -47,27 +47,43 @@ impl Isa {
         Isa::Scalar
     }
 
+    /// Every set, from the least to the most capable.
+    pub const ALL: [Isa; 3] = [Isa::Scalar, Isa::Avx2, Isa::Avx512];
+
     /// The set named by `THERMOSPH_SIMD` (`scalar`, `avx2` or `avx512`), which may take a less
-    /// capable set than the CPU has (to compare the forms), else the detected one.
+    /// capable set than the CPU has (to compare the forms), else the detected one. Each set
+    /// holds the features of the ones before it.
     pub fn from_env() -> anyhow::Result<Isa> {
         let detected = Isa::detected();
-        let Ok(name) = std::env::var(ENV) else { return Ok(detected) };
-        let all = [Isa::Scalar, Isa::Avx2, Isa::Avx512];
-        let Some(&isa) = all.iter().find(|i| i.name() == name) else {
-            anyhow::bail!("{ENV} = {name:?} is not one of \"scalar\", \"avx2\", \"avx512\"");
+        let name = match std::env::var(SIMD_ENV) {
+            Ok(name) => name,
+            Err(std::env::VarError::NotPresent) => return Ok(detected),
+            Err(e) => anyhow::bail!("{SIMD_ENV}: {e}"),
         };
-        anyhow::ensure!(isa <= detected, "{ENV} = {name:?} asks for more than this CPU has (it has {:?})", detected.name());
+        let Some(&isa) = Isa::ALL.iter().find(|i| i.name() == name) else {
+            let names: Vec<&str> = Isa::ALL.iter().map(|i| i.name()).collect();
+            anyhow::bail!("{SIMD_ENV} = {name:?} is not one of {names:?}");
+        };
+        anyhow::ensure!(isa <= detected, "{SIMD_ENV} = {name:?} asks for more than this CPU has (it has {:?})", detected.name());
         Ok(isa)
     }
 }
 
 /// The environment variable that picks the instruction set.
-pub const ENV: &str = "THERMOSPH_SIMD";
+pub const SIMD_ENV: &str = "THERMOSPH_SIMD";
 
-/// The chosen instruction set: `Isa::from_env`, read once (the program checks it at start-up,
-/// so that a bad value stops it with a message before this panics).
+static CHOSEN: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
+
+/// Choose the instruction set once, by `Isa::from_env`. The program calls it at start-up, so
+/// that a bad `THERMOSPH_SIMD` stops it with a message before any work.
+pub fn init() -> anyhow::Result<Isa> {
+    let isa = Isa::from_env()?;
+    Ok(*CHOSEN.get_or_init(|| isa))
+}
+
+/// The chosen instruction set. Where `init` was not called (a library user), `Isa::from_env`
+/// chooses it here, and a bad `THERMOSPH_SIMD` panics.
 pub fn isa() -> Isa {
-    static CHOSEN: std::sync::OnceLock<Isa> = std::sync::OnceLock::new();
     *CHOSEN.get_or_init(|| Isa::from_env().unwrap_or_else(|e| panic!("{e:#}")))
 }
 
@@ -122,7 +138,7 @@ pub struct Avx2;
 /// For each 4-bit mask of kept lanes, the 32-bit lanes that pack them to the front: of the
 /// squared distances (two 32-bit lanes per f64) and of the indices.
 #[cfg(target_arch = "x86_64")]
-const PACK: [([i32; 8], [i32; 8]); 16] = {
+static PACK: [([i32; 8], [i32; 8]); 16] = {
     let mut t = [([0; 8], [0; 8]); 16];
     let mut mask = 0;
     while mask < 16 {
@@ -229,7 +245,7 @@ unsafe fn keep_avx512(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], 
     kept
 }
 
-#[cfg(test)]
+#[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
 
@@ -244,9 +260,11 @@ mod tests {
     }
 
     /// Every form this CPU has keeps the same candidates as the scalar one, with bitwise the
-    /// same squared distances, for every tail length (the masked last vector), with candidates
-    /// exactly on the support radius among them (offsets on a grid of 1/8, exact in binary),
-    /// which the comparison must leave out.
+    /// same squared distances: for every pattern of inside and outside of up to 12 candidates
+    /// (every kept-lane mask at every position, every tail length), with candidates exactly on
+    /// the support radius (which the comparison must leave out) and at NaN among the outside
+    /// ones. The particle sits at the origin, so a lane past the end, which loads zeros, would
+    /// be inside if it were not masked.
     #[test]
     fn vector_and_scalar_filters_agree() {
         let isa = Isa::detected();
@@ -254,20 +272,26 @@ mod tests {
             eprintln!("no AVX2 on this CPU: only the scalar form runs");
             return;
         }
-        let xi = Vector::new(0.5, -0.25);
-        let r2 = 0.0625;
-        for n in 0..40usize {
+        let (xi, r2) = (Vector::zeros(), 1.0);
+        for n in 0..=12usize {
             let idx: Vec<u32> = (0..n as u32).map(|k| 1000 + 7 * k).collect();
-            // Offsets of -3/8 ..= 3/8: scattered along x, row by row along y.
-            let offset = |k: usize, d: usize| (if d == 0 { (k * 2654435761) % 7 } else { (k / 7) % 7 }) as f64 / 8.0 - 0.375;
-            let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| xi[d] + offset(k, d)).collect());
-            let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
-            let scalar = kept::<Scalar>(&xi, r2, &idx, c);
-            let on_radius = (0..n).filter(|&k| (0..DIM).map(|d| offset(k, d).powi(2)).sum::<f64>() == r2).count();
-            assert!(n < 20 || (!scalar.0.is_empty() && scalar.0.len() < n && on_radius > 0), "the test lattice should keep some, drop some, and touch the radius");
-            assert_eq!(kept::<Avx2>(&xi, r2, &idx, c), scalar, "AVX2, {n} candidates");
-            if isa == Isa::Avx512 {
-                assert_eq!(kept::<Avx512>(&xi, r2, &idx, c), scalar, "AVX-512, {n} candidates");
+            for pattern in 0u32..1 << n {
+                let at = |k: usize| -> [f64; DIM] {
+                    match (pattern >> k & 1, k % 3) {
+                        (1, _) => [0.5, k as f64 / 16.0 - 0.5],
+                        (_, 0) => [1.0, 0.0],
+                        (_, 1) => [0.75, -0.75],
+                        _ => [f64::NAN, 0.0],
+                    }
+                };
+                let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| at(k)[d]).collect());
+                let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
+                let scalar = kept::<Scalar>(&xi, r2, &idx, c);
+                assert_eq!(scalar.0.len(), pattern.count_ones() as usize, "the scalar form keeps the inside ones");
+                assert_eq!(kept::<Avx2>(&xi, r2, &idx, c), scalar, "AVX2, {n} candidates, pattern {pattern:b}");
+                if isa == Isa::Avx512 {
+                    assert_eq!(kept::<Avx512>(&xi, r2, &idx, c), scalar, "AVX-512, {n} candidates, pattern {pattern:b}");
+                }
             }
         }
     }

@@ -85,9 +85,12 @@ fn impossible_runs_are_rejected_with_the_reason() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("creating") && err.contains("sub"), "{err}");
 
-    let out = mpirun_with(2, &[("THERMOSPH_SIMD", "sse9")], &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", tmp("isa").to_str().unwrap(), "--max-steps", "2"]);
+    // Checked at start-up, before the case is read or the output folder made.
+    let dir = tmp("isa");
+    let out = mpirun_with(2, &[("THERMOSPH_SIMD", "sse9")], &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", dir.to_str().unwrap(), "--max-steps", "2"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("THERMOSPH_SIMD = \"sse9\"") && err.contains("\"avx2\""), "{err}");
+    assert!(!out.status.success() && err.contains("error: THERMOSPH_SIMD = \"sse9\"") && err.contains("\"avx2\"") && !err.contains("panicked"), "{err}");
+    assert!(!dir.exists(), "the run started");
 }
 
 /// An error on one rank only (rank 0 cannot write summary.json, where a folder of that name

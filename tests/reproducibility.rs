@@ -83,7 +83,7 @@ fn every_instruction_set_gives_identical_snapshots() {
         let err = String::from_utf8_lossy(&out.stderr);
         if !out.status.success() {
             // The CPU lacks it: then it must say so, and lack every set after it.
-            assert!(err.contains("THERMOSPH_SIMD = \"") && err.contains("asks for more than this CPU has"), "{isa}: {err}");
+            assert!(err.contains("error: THERMOSPH_SIMD = \"") && err.contains("asks for more than this CPU has") && !err.contains("panicked"), "{isa}: {err}");
             break;
         }
         assert_eq!(summary(&dir)["simd"], isa, "the summary names the set");

@@ -15,7 +15,7 @@ pub fn case(name: &str) -> String {
 }
 
 pub fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).env_remove(FILE_LOCKING).output().expect("binary runs")
+    Command::new(BIN).args(args).env_remove(FILE_LOCKING).env_remove(SIMD).output().expect("binary runs")
 }
 
 /// `scripts/test.sh` runs the tests with HDF5 file locking off in the test process (this
@@ -24,6 +24,10 @@ pub fn run(args: &[&str]) -> Output {
 /// another test starts a run, stays open in that run's processes after the test closes it, and
 /// with it the file's lock: a later run then could not open it ("unable to lock file").
 const FILE_LOCKING: &str = "HDF5_USE_FILE_LOCKING";
+
+/// The runs under test choose their instruction set themselves unless a test sets this
+/// (`mpirun_with`), whatever the shell that started the tests exported.
+const SIMD: &str = "THERMOSPH_SIMD";
 
 fn mpirun_command(n: usize, args: &[&str]) -> Command {
     mpirun_command_with(n, &[], args)
@@ -35,6 +39,7 @@ fn mpirun_command_with(n: usize, envs: &[(&str, &str)], args: &[&str]) -> Comman
         .args(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", &n.to_string(), BIN])
         .args(args)
         .env_remove(FILE_LOCKING)
+        .env_remove(SIMD)
         .env("OMPI_MCA_btl", "self,vader")
         .env("OMPI_MCA_pml", "ob1")
         .env("OMPI_MCA_btl_vader_single_copy_mechanism", "none")
