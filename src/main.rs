@@ -63,9 +63,10 @@ fn load(path: &PathBuf, sets: &[String]) -> Result<(case::Case, params::Params, 
 fn main() {
     let cli = Cli::parse();
     match cli.command {
-        Command::Check { case, sets } => match thermosph::simd::init().and_then(|_| load(&case, &sets)) {
-            Ok((c, prm, _, text)) => {
-                print!("{}", thermosph::check::describe(&c, &prm, &text, &set_keys(&sets)))
+        Command::Check { case, sets } => match thermosph::simd::init().and_then(|isa| Ok((isa, load(&case, &sets)?))) {
+            Ok((isa, (c, prm, _, text))) => {
+                print!("{}", thermosph::check::describe(&c, &prm, &text, &set_keys(&sets)));
+                println!("instruction set on this machine: {} (of the search and pair terms; THERMOSPH_SIMD picks a less capable one)", isa.name());
             }
             Err(e) => {
                 eprintln!("error: {e:#}");

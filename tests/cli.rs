@@ -136,6 +136,26 @@ fn check_lists_the_unused_keys() {
     assert!(!String::from_utf8_lossy(&seed.stdout).contains("unused"), "the seed case uses every key");
 }
 
+/// `check` names the instruction set the run would take on this machine, and the one
+/// `THERMOSPH_SIMD` picks.
+#[test]
+fn check_names_the_instruction_set() {
+    let case = case("poiseuille.toml");
+    let line = |simd: Option<&str>| {
+        let mut c = std::process::Command::new(BIN);
+        c.args(["check", &case]).env_remove("THERMOSPH_SIMD");
+        if let Some(s) = simd {
+            c.env("THERMOSPH_SIMD", s);
+        }
+        let out = c.output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).lines().find(|l| l.starts_with("instruction set on this machine: ")).expect("an instruction-set line").to_string()
+    };
+    let detected = line(None);
+    assert!(["scalar", "avx2", "avx512"].iter().any(|n| detected.contains(&format!(": {n} "))), "{detected}");
+    assert!(line(Some("scalar")).contains(": scalar "));
+}
+
 /// `check` lists the keys that took their default: not those in the file or given with --set.
 #[test]
 fn check_lists_the_defaulted_keys() {
