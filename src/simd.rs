@@ -123,6 +123,8 @@ impl Filter for Scalar {
     }
 }
 
+/// What every form relies on: one coordinate per candidate in each dimension, and `SLACK`
+/// more output entries than candidates.
 #[inline(always)]
 fn check_lengths(idx: &[u32], coords: [&[f64]; DIM], list: &[u32], d2: &[f64]) {
     assert!(coords.iter().all(|c| c.len() == idx.len()) && list.len() >= idx.len() + SLACK && d2.len() >= idx.len() + SLACK);
