@@ -161,46 +161,38 @@ static PACK: [([i32; 8], [i32; 8]); 16] = {
 
 #[cfg(target_arch = "x86_64")]
 impl Filter for Avx2 {
-    #[inline(always)]
+    #[target_feature(enable = "avx2,popcnt")]
+    #[inline]
     unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+        use std::arch::x86_64::*;
         check_lengths(idx, coords, list, d2);
-        keep_avx2(xi, r2, idx, coords, list, d2)
-    }
-}
-
-/// # Safety
-/// The CPU must have AVX2 and POPCNT; the lengths as `check_lengths` checks.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,popcnt")]
-#[inline]
-unsafe fn keep_avx2(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
-    use std::arch::x86_64::*;
-    let r2v = _mm256_set1_pd(r2);
-    let (lanes_64, lanes_32) = (_mm256_setr_epi64x(0, 1, 2, 3), _mm_setr_epi32(0, 1, 2, 3));
-    let mut kept = 0;
-    let mut k = 0;
-    while k < idx.len() {
-        // All ones in the lanes that hold a candidate, of 64 bits (coordinates) and of 32 (indices).
-        let left = (idx.len() - k).min(4);
-        let lanes = _mm256_cmpgt_epi64(_mm256_set1_epi64x(left as i64), lanes_64);
-        let mut s = _mm256_setzero_pd();
-        for d in 0..DIM {
-            let x = _mm256_maskload_pd(coords[d].as_ptr().add(k), lanes);
-            let e = _mm256_sub_pd(_mm256_set1_pd(xi[d]), x);
-            s = _mm256_add_pd(s, _mm256_mul_pd(e, e));
+        let r2v = _mm256_set1_pd(r2);
+        let (lanes_64, lanes_32) = (_mm256_setr_epi64x(0, 1, 2, 3), _mm_setr_epi32(0, 1, 2, 3));
+        let mut kept = 0;
+        let mut k = 0;
+        while k < idx.len() {
+            // All ones in the lanes that hold a candidate, of 64 bits (coordinates) and of 32 (indices).
+            let left = (idx.len() - k).min(4);
+            let lanes = _mm256_cmpgt_epi64(_mm256_set1_epi64x(left as i64), lanes_64);
+            let mut s = _mm256_setzero_pd();
+            for d in 0..DIM {
+                let x = _mm256_maskload_pd(coords[d].as_ptr().add(k), lanes);
+                let e = _mm256_sub_pd(_mm256_set1_pd(xi[d]), x);
+                s = _mm256_add_pd(s, _mm256_mul_pd(e, e));
+            }
+            let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, r2v), _mm256_castsi256_pd(lanes));
+            let mask = _mm256_movemask_pd(inside) as usize;
+            let (pack_d2, pack_j) = &PACK[mask];
+            let j = _mm_maskload_epi32(idx.as_ptr().add(k) as *const i32, _mm_cmpgt_epi32(_mm_set1_epi32(left as i32), lanes_32));
+            let packed_s = _mm256_permutevar8x32_epi32(_mm256_castpd_si256(s), _mm256_loadu_si256(pack_d2.as_ptr() as *const __m256i));
+            _mm256_storeu_si256(d2.as_mut_ptr().add(kept) as *mut __m256i, packed_s);
+            let packed_j = _mm256_permutevar8x32_epi32(_mm256_castsi128_si256(j), _mm256_loadu_si256(pack_j.as_ptr() as *const __m256i));
+            _mm_storeu_si128(list.as_mut_ptr().add(kept) as *mut __m128i, _mm256_castsi256_si128(packed_j));
+            kept += mask.count_ones() as usize;
+            k += 4;
         }
-        let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, r2v), _mm256_castsi256_pd(lanes));
-        let mask = _mm256_movemask_pd(inside) as usize;
-        let (pack_d2, pack_j) = &PACK[mask];
-        let j = _mm_maskload_epi32(idx.as_ptr().add(k) as *const i32, _mm_cmpgt_epi32(_mm_set1_epi32(left as i32), lanes_32));
-        let packed_s = _mm256_permutevar8x32_epi32(_mm256_castpd_si256(s), _mm256_loadu_si256(pack_d2.as_ptr() as *const __m256i));
-        _mm256_storeu_si256(d2.as_mut_ptr().add(kept) as *mut __m256i, packed_s);
-        let packed_j = _mm256_permutevar8x32_epi32(_mm256_castsi128_si256(j), _mm256_loadu_si256(pack_j.as_ptr() as *const __m256i));
-        _mm_storeu_si128(list.as_mut_ptr().add(kept) as *mut __m128i, _mm256_castsi256_si128(packed_j));
-        kept += mask.count_ones() as usize;
-        k += 4;
+        kept
     }
-    kept
 }
 
 /// The AVX-512 form: eight candidates at a time, the same operations in the same order as
@@ -211,40 +203,32 @@ pub struct Avx512;
 
 #[cfg(target_arch = "x86_64")]
 impl Filter for Avx512 {
-    #[inline(always)]
+    #[target_feature(enable = "avx512f,avx512vl,popcnt")]
+    #[inline]
     unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+        use std::arch::x86_64::*;
         check_lengths(idx, coords, list, d2);
-        keep_avx512(xi, r2, idx, coords, list, d2)
-    }
-}
-
-/// # Safety
-/// The CPU must have AVX-512 F and VL and POPCNT; the lengths as `check_lengths` checks.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,popcnt")]
-#[inline]
-unsafe fn keep_avx512(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
-    use std::arch::x86_64::*;
-    let r2v = _mm512_set1_pd(r2);
-    let mut kept = 0;
-    let mut k = 0;
-    while k < idx.len() {
-        let left = idx.len() - k;
-        let lanes: __mmask8 = if left >= 8 { 0xff } else { (1u8 << left) - 1 };
-        let mut s = _mm512_setzero_pd();
-        for d in 0..DIM {
-            let x = _mm512_maskz_loadu_pd(lanes, coords[d].as_ptr().add(k));
-            let e = _mm512_sub_pd(_mm512_set1_pd(xi[d]), x);
-            s = _mm512_add_pd(s, _mm512_mul_pd(e, e));
+        let r2v = _mm512_set1_pd(r2);
+        let mut kept = 0;
+        let mut k = 0;
+        while k < idx.len() {
+            let left = idx.len() - k;
+            let lanes: __mmask8 = if left >= 8 { 0xff } else { (1u8 << left) - 1 };
+            let mut s = _mm512_setzero_pd();
+            for d in 0..DIM {
+                let x = _mm512_maskz_loadu_pd(lanes, coords[d].as_ptr().add(k));
+                let e = _mm512_sub_pd(_mm512_set1_pd(xi[d]), x);
+                s = _mm512_add_pd(s, _mm512_mul_pd(e, e));
+            }
+            let inside = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(lanes, s, r2v);
+            let j = _mm256_maskz_loadu_epi32(lanes, idx.as_ptr().add(k) as *const i32);
+            _mm512_storeu_pd(d2.as_mut_ptr().add(kept), _mm512_maskz_compress_pd(inside, s));
+            _mm256_storeu_si256(list.as_mut_ptr().add(kept) as *mut __m256i, _mm256_maskz_compress_epi32(inside, j));
+            kept += inside.count_ones() as usize;
+            k += 8;
         }
-        let inside = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(lanes, s, r2v);
-        let j = _mm256_maskz_loadu_epi32(lanes, idx.as_ptr().add(k) as *const i32);
-        _mm512_storeu_pd(d2.as_mut_ptr().add(kept), _mm512_maskz_compress_pd(inside, s));
-        _mm256_storeu_si256(list.as_mut_ptr().add(kept) as *mut __m256i, _mm256_maskz_compress_epi32(inside, j));
-        kept += inside.count_ones() as usize;
-        k += 8;
+        kept
     }
-    kept
 }
 
 #[cfg(all(test, target_arch = "x86_64"))]
