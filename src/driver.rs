@@ -10,7 +10,7 @@ use crate::params::Params;
 use crate::particles::{Field, FLUID};
 use crate::progress::Progress;
 use crate::{restart, stop};
-use crate::setup::initial_particles;
+use crate::setup::{initial_particles, initial_particles_where, initial_x};
 use crate::solver::Solver;
 use anyhow::{Context, Result};
 use mpi::topology::{Communicator, SimpleCommunicator};
@@ -72,6 +72,10 @@ pub struct Summary {
     pub halo_bytes_per_step: f64,
     /// Peak resident memory, summed over ranks (bytes; Linux VmHWM, 0 where unknown).
     pub peak_memory_bytes: u64,
+    /// Of it, the resident pages mapped from files at the end of the run, summed over ranks
+    /// (bytes; Linux RssFile): the code and data of the program and its libraries, which do not
+    /// grow with the particle count and which the ranks of one node share.
+    pub library_memory_bytes: u64,
     /// Share of the machine's CPU time that the hypervisor took (steal) during the time loop,
     /// on rank 0's node (Linux /proc/stat; null where unknown or the loop took less than a
     /// clock tick). Timings with a large share are not those of an idle machine.
@@ -105,38 +109,51 @@ pub struct RunOptions {
 
 /// Run a case on the ranks of `comm`.
 pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunOptions) -> Result<Summary> {
+    map_large_buffers_alone();
     let rank = comm.rank() as usize;
     let size = comm.size() as usize;
     if rank == 0 {
         std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     }
-    let template = initial_particles(&prm);
-    let total = template.len() as u64;
-    let fluid = template.kind.iter().filter(|&&k| k == FLUID).count() as u64;
     let restart = match opts.restart.as_deref() {
         None => None,
-        Some("latest") => {
-            let (r, skipped) = restart::latest(&opts.out, &case_text, &template)?;
-            if rank == 0 {
-                skipped.iter().for_each(|s| eprintln!("thermosph: not restarting from {s}"));
+        Some(which) => {
+            // A restart file holds every particle, and every rank reads it whole.
+            let template = initial_particles(&prm);
+            match which {
+                "latest" => {
+                    let (r, skipped) = restart::latest(&opts.out, &case_text, &template)?;
+                    if rank == 0 {
+                        skipped.iter().for_each(|s| eprintln!("thermosph: not restarting from {s}"));
+                    }
+                    Some(r)
+                }
+                file => Some(restart::read(Path::new(file), &case_text, &template)?),
             }
-            Some(r)
         }
-        Some(file) => Some(restart::read(Path::new(file), &case_text, &template)?),
     };
     let restarted_from = restart.as_ref().map(|r| r.path.clone());
-    let (mut all, state) = match restart {
-        Some(r) => (r.particles, Some(r.state)),
-        None => (template, None),
+    // Strips balanced for the particles as they are now; a new run's ranks each make only the
+    // particles of their own strip.
+    let xs: Vec<f64> = match &restart {
+        Some(r) => r.particles.pos.iter().map(|p| p.x).collect(),
+        None => initial_x(&prm),
     };
-    // Strips balanced for the particles as they are now.
-    let xs: Vec<f64> = all.pos.iter().map(|p| p.x).collect();
+    let total = xs.len() as u64;
     let cuts = MpiDomain::balanced_cuts(&xs, size);
     let domain = MpiDomain::new(comm, &cuts, prm.support)?;
     let (lo, hi) = domain.strip();
-    let keep: Vec<bool> = xs.iter().map(|&x| x >= lo && x < hi).collect();
-    all.retain_owned(&keep);
-    let mine = all;
+    let in_strip = |x: f64| x >= lo && x < hi;
+    let (mine, state) = match restart {
+        Some(r) => {
+            let mut all = r.particles;
+            all.retain_owned(&xs.iter().map(|&x| in_strip(x)).collect::<Vec<bool>>());
+            (all, Some(r.state))
+        }
+        None => (initial_particles_where(&prm, |r| in_strip(r.x)), None),
+    };
+    drop(xs);
+    let fluid = domain.sum_count(mine.kind.iter().filter(|&&k| k == FLUID).count() as u64);
 
     let (mut solver, mut writer, mut next_output) = match state {
         None => {
@@ -259,7 +276,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         lid_driven,
         stage_seconds,
         halo_bytes_per_step: 8.0 * halo_words as f64 / solver.step.max(1) as f64,
-        peak_memory_bytes: solver.domain.sum_count(peak_resident_bytes()),
+        peak_memory_bytes: solver.domain.sum_count(status_bytes("VmHWM")),
+        library_memory_bytes: solver.domain.sum_count(status_bytes("RssFile")),
         cpu_steal_fraction,
         max_load_imbalance: solver.max_imbalance,
         rebalances: solver.rebalances,
@@ -293,12 +311,33 @@ fn centre_lines(prm: &Params, gathered: &[f64]) -> (CentreLineMaxima, Option<Lid
     ))
 }
 
-/// This process's peak resident set (VmHWM of /proc/self/status), in bytes; 0 where unknown.
-fn peak_resident_bytes() -> u64 {
+/// Every heap buffer of 128 KiB or more gets a mapping of its own, returned to the system when
+/// it is freed (glibc's `M_MMAP_THRESHOLD`, fixed at its initial value). By default glibc raises
+/// the threshold to the size of each such buffer freed, up to 32 MiB, and buffers below it then
+/// come from the heap, whose freed middle stays resident: the columns re-allocated when the
+/// particles are put back in cell order left holes that took the peak resident memory of 1M
+/// particles on 2 ranks from 693 to 818 bytes per particle. A threshold set in the environment
+/// (`MALLOC_MMAP_THRESHOLD_`) is left alone.
+fn map_large_buffers_alone() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    if std::env::var_os("MALLOC_MMAP_THRESHOLD_").is_none() {
+        extern "C" {
+            fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
+        }
+        const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
+        // SAFETY: mallopt only changes an allocator setting; it returns 0 if it refused, and
+        // then the default stays, which is correct, only less frugal.
+        unsafe { mallopt(M_MMAP_THRESHOLD, 128 * 1024) };
+    }
+}
+
+/// A memory size of this process from /proc/self/status (`VmHWM`, the peak resident set;
+/// `RssFile`, the resident pages mapped from files), in bytes; 0 where unknown.
+fn status_bytes(key: &str) -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     status
         .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .find_map(|l| l.strip_prefix(key)?.strip_prefix(':'))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
         .map_or(0, |kb| kb * 1024)
 }

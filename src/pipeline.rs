@@ -47,8 +47,7 @@ pub trait Stage {
 
 struct Density {
     prm: Params,
-    /// Scratch space of the summation.
-    sums: Vec<f64>,
+    scratch: physics::density::DensityScratch,
 }
 impl Stage for Density {
     fn name(&self) -> &'static str {
@@ -65,7 +64,7 @@ impl Stage for Density {
         &[Field::NumberDensity]
     }
     fn run(&mut self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::density::summation_number_density(p, nb, &self.prm, &mut self.sums);
+        physics::density::summation_number_density(p, nb, &self.prm, &mut self.scratch);
     }
     fn positional(&self) -> bool {
         self.reads().is_empty()
@@ -236,7 +235,7 @@ impl Pipeline {
 }
 
 fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
-    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density { prm: prm.clone(), sums: Vec::new() })];
+    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density { prm: prm.clone(), scratch: Default::default() })];
     if let Some(eos) = prm.eos {
         s.push(Box::new(Eos { eos, mass: prm.mass }));
     }

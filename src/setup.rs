@@ -17,18 +17,18 @@ pub fn row_heights(prm: &Params) -> Vec<f64> {
     }
 }
 
-/// Every particle of the case (each rank makes them all and keeps its strip).
-pub fn initial_particles(prm: &Params) -> Particles {
-    let mut p = Particles::new(prm.flow, prm.thermal, prm.shifting > 0.0);
+/// Every particle of the case in global id order, handed to `visit` as (global id, kind,
+/// position, temperature).
+fn lattice(prm: &Params, mut visit: impl FnMut(u64, Kind, Vector, f64)) {
     let dx = prm.dx;
     let mut gid = 0u64;
-    let mut add = |p: &mut Particles, kind: Kind, x: f64, y: f64, t: f64| {
-        p.push(gid, kind, Vector::new(x, y), Vector::zeros(), prm.cp * t, t);
+    let mut add = |kind: Kind, x: f64, y: f64, t: f64| {
+        visit(gid, kind, Vector::new(x, y), t);
         gid += 1;
     };
     for y in row_heights(prm) {
         for i in 0..prm.nx {
-            add(&mut p, FLUID, (i as f64 + 0.5) * dx, y, prm.t_init);
+            add(FLUID, (i as f64 + 0.5) * dx, y, prm.t_init);
         }
     }
     let layers = prm.wall_layers as i64;
@@ -46,9 +46,33 @@ pub fn initial_particles(prm: &Params) -> Particles {
             _ => unreachable!("sides are fixed"),
         };
         for (i, j) in cells {
-            add(&mut p, kind, (i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx, t);
+            add(kind, (i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx, t);
         }
     }
+}
+
+/// The x coordinate of every initial particle, in global id order (8 bytes a particle, for the
+/// strip boundaries before any rank makes its particles).
+pub fn initial_x(prm: &Params) -> Vec<f64> {
+    let mut xs = Vec::new();
+    lattice(prm, |_, _, r, _| xs.push(r.x));
+    xs
+}
+
+/// Every initial particle of the case, in global id order.
+pub fn initial_particles(prm: &Params) -> Particles {
+    initial_particles_where(prm, |_| true)
+}
+
+/// The initial particles at positions where `keep` holds, in global id order: each rank makes
+/// only those of its own strip.
+pub fn initial_particles_where(prm: &Params, keep: impl Fn(&Vector) -> bool) -> Particles {
+    let mut p = Particles::new(prm.flow, prm.thermal, prm.shifting > 0.0);
+    lattice(prm, |gid, kind, r, t| {
+        if keep(&r) {
+            p.push(gid, kind, r, Vector::zeros(), prm.cp * t, t);
+        }
+    });
     if !prm.regions.is_empty() {
         p.conductivity = Some(p.pos.iter().map(|r| prm.conductivity_at(r)).collect());
     }

@@ -46,6 +46,9 @@ fn every_shipped_case_runs_a_few_steps_on_two_ranks() {
         let s = summary(&dir);
         let steal = s.get("cpu_steal_fraction").expect("summary has cpu_steal_fraction");
         assert!(steal.is_null() || steal.as_f64().is_some_and(|f| (0.0..=1.0).contains(&f)), "{}: cpu_steal_fraction {steal}", path.display());
+        // The program's own code is mapped from a file, and the particles are not.
+        let (peak, library) = (s["peak_memory_bytes"].as_u64().unwrap(), s["library_memory_bytes"].as_u64().unwrap());
+        assert!(0 < library && library < peak, "{}: library_memory_bytes {library} of peak_memory_bytes {peak}", path.display());
     }
 }
 

@@ -424,7 +424,7 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
 #[test]
 fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
     use thermosph::neighbours::Neighbours;
-    use thermosph::physics::density::summation_number_density;
+    use thermosph::physics::density::{summation_number_density, DensityScratch};
     let (prm, p) = disordered_cavity();
     let kernel = WendlandC2::new(prm.h);
     let weight = |j: usize| match p.kind[j] {
@@ -434,7 +434,7 @@ fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
             prm.rest_density(p.pos[j].y, t) / prm.rho0
         }
     };
-    let mut scratch = Vec::new();
+    let mut scratch = DensityScratch::default();
     for n_owned in [p.len(), 2 * p.len() / 3] {
         let mut q = p.clone();
         q.n_owned = n_owned;

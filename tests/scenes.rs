@@ -4,7 +4,7 @@
 use thermosph::case;
 use thermosph::domain::SerialDomain;
 use thermosph::params::{self, Params};
-use thermosph::setup::initial_particles;
+use thermosph::setup::{initial_particles, initial_particles_where};
 use thermosph::solver::Solver;
 
 fn shipped(name: &str) -> Params {
@@ -87,4 +87,35 @@ fn a_particle_behind_a_wall_stops_the_run() {
     let stop = e.downcast_ref::<thermosph::guards::GuardStop>().expect("a guard stop");
     let cause = stop.cause.as_deref().unwrap();
     assert!(cause.contains("fluid particle 0 entered the left wall"), "{cause}");
+}
+
+/// Each rank makes only the particles of its strip: strip by strip, they are the case's
+/// particles, every field of them (with the conductivity of the slab's regions), in the order
+/// of the whole set.
+#[test]
+fn the_particles_made_strip_by_strip_are_those_of_the_whole_case() {
+    for name in ["cavity_ra1e5_boussinesq.toml", "slab_conduction_jump.toml"] {
+        let prm = shipped(name);
+        let all = initial_particles(&prm);
+        let fields = all.fields();
+        let words = |p: &thermosph::particles::Particles| {
+            let mut w = Vec::new();
+            (0..p.len()).for_each(|i| p.pack(i, &fields, &mut w));
+            w.into_iter().map(f64::to_bits).collect::<Vec<u64>>()
+        };
+        let cuts = [f64::NEG_INFINITY, 0.3 * prm.width, 0.3 * prm.width + prm.dx, 0.8 * prm.width, f64::INFINITY];
+        let mut joined = Vec::new();
+        for s in cuts.windows(2) {
+            let strip = initial_particles_where(&prm, |r| r.x >= s[0] && r.x < s[1]);
+            assert!(strip.len() > 0 && strip.n_owned == strip.len(), "{name}: strip {s:?}");
+            assert!(strip.pos.iter().all(|r| r.x >= s[0] && r.x < s[1]), "{name}: a particle outside strip {s:?}");
+            joined.extend(words(&strip));
+        }
+        // Every particle once, with the data of the whole set's particle of its id (a record's
+        // first word; the whole set is in id order).
+        let whole = words(&all);
+        let mut by_gid: Vec<&[u64]> = joined.chunks(whole.len() / all.len()).collect();
+        by_gid.sort_by_key(|w| w[0]);
+        assert_eq!(by_gid.concat(), whole, "{name}");
+    }
 }
