@@ -104,6 +104,29 @@ fn retain_by<T: Copy>(v: &mut Vec<T>, keep: &[bool]) {
     });
 }
 
+/// New element k is old element `order[k]`, in place: each cycle of the permutation is walked
+/// once, so no second copy of the column is made (the cell order changes a few particles'
+/// places at a time, and its cycles are short).
+fn permute_in_place<T: Copy>(v: &mut [T], order: &[usize]) {
+    assert_eq!(v.len(), order.len(), "a permutation of every element");
+    let mut done = vec![0u64; v.len().div_ceil(64)];
+    let mark = |done: &mut [u64], k: usize| done[k / 64] |= 1 << (k % 64);
+    for start in 0..v.len() {
+        if done[start / 64] >> (start % 64) & 1 == 1 {
+            continue;
+        }
+        let first = v[start];
+        let mut k = start;
+        mark(&mut done, k);
+        while order[k] != start {
+            v[k] = v[order[k]];
+            k = order[k];
+            mark(&mut done, k);
+        }
+        v[k] = first;
+    }
+}
+
 macro_rules! scalar_column {
     ($t:ty, $to:expr, $from:expr) => {
         impl Column for Vec<$t> {
@@ -129,7 +152,7 @@ macro_rules! scalar_column {
                 Vec::truncate(self, n)
             }
             fn permute(&mut self, order: &[usize]) {
-                *self = order.iter().map(|&k| self[k]).collect();
+                permute_in_place(self, order)
             }
         }
     };
@@ -162,7 +185,7 @@ impl Column for Vec<Vector> {
         Vec::truncate(self, n)
     }
     fn permute(&mut self, order: &[usize]) {
-        *self = order.iter().map(|&k| self[k]).collect();
+        permute_in_place(self, order)
     }
 }
 
@@ -387,6 +410,31 @@ impl Particles {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The in-place permutation is the gather `new[k] = old[order[k]]`, for the identity, one
+    /// cycle through everything, swaps, and shuffles of lengths across the marks' 64-bit words.
+    #[test]
+    fn permuting_in_place_is_the_gather() {
+        let mut seed = 12345u64;
+        let mut next = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 33) as usize
+        };
+        for n in [0, 1, 2, 63, 64, 65, 130, 1000] {
+            let mut shuffled: Vec<usize> = (0..n).collect();
+            for k in (1..n).rev() {
+                shuffled.swap(k, next() % (k + 1));
+            }
+            let rotated: Vec<usize> = (0..n).map(|k| (k + 1) % n.max(1)).collect();
+            let swapped: Vec<usize> = (0..n).map(|k| if k % 2 == 0 { (k + 1).min(n - 1) } else { k - 1 }).collect();
+            for order in [(0..n).collect(), shuffled, rotated, swapped] {
+                let old: Vec<f64> = (0..n).map(|k| k as f64 * 0.5 - 3.0).collect();
+                let mut v = old.clone();
+                permute_in_place(&mut v, &order);
+                assert_eq!(v, order.iter().map(|&k| old[k]).collect::<Vec<_>>(), "n = {n}, order {order:?}");
+            }
+        }
+    }
 
     #[test]
     fn pack_round_trip_is_bit_exact() {
