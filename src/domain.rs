@@ -140,8 +140,7 @@ impl MpiDomain {
         let rank = comm.rank() as usize;
         let size = comm.size() as usize;
         anyhow::ensure!(cuts.len() + 1 == size, "need {} strip boundaries, got {}", size - 1, cuts.len());
-        let lo = if rank == 0 { f64::NEG_INFINITY } else { cuts[rank - 1] };
-        let hi = if rank + 1 == size { f64::INFINITY } else { cuts[rank] };
+        let (lo, hi) = Self::strip_of(cuts, rank);
         for w in cuts.windows(2) {
             anyhow::ensure!(
                 w[1] - w[0] >= width,
@@ -151,6 +150,13 @@ impl MpiDomain {
             );
         }
         Ok(Self { comm, rank, size, lo, hi, width, send: [Vec::new(), Vec::new()], recv: [(0, 0); 2], halo_words: 0 })
+    }
+
+    /// Rank `rank`'s strip [lo, hi) between the boundaries `cuts` (the outer strips are open).
+    pub fn strip_of(cuts: &[f64], rank: usize) -> (f64, f64) {
+        let lo = if rank == 0 { f64::NEG_INFINITY } else { cuts[rank - 1] };
+        let hi = if rank == cuts.len() { f64::INFINITY } else { cuts[rank] };
+        (lo, hi)
     }
 
     /// Strip boundaries that split `xs` into `ranks` nearly equal counts, placed midway between

@@ -10,7 +10,7 @@ use crate::params::Params;
 use crate::particles::{Field, FLUID};
 use crate::progress::Progress;
 use crate::{restart, stop};
-use crate::setup::{initial_particles, initial_particles_where, initial_x};
+use crate::setup::{initial_particles_where, initial_x, particle_count};
 use crate::solver::Solver;
 use anyhow::{Context, Result};
 use mpi::topology::{Communicator, SimpleCommunicator};
@@ -115,44 +115,36 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     if rank == 0 {
         std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
     }
+    let total = particle_count(&prm) as u64;
     let restart = match opts.restart.as_deref() {
         None => None,
         Some(which) => {
-            // A restart file holds every particle, and every rank reads it whole.
-            let template = initial_particles(&prm);
+            let empty = initial_particles_where(&prm, |_| false);
             match which {
                 "latest" => {
-                    let (r, skipped) = restart::latest(&opts.out, &case_text, &template)?;
+                    let (r, skipped) = restart::latest(&opts.out, &case_text, &empty, total, &comm)?;
                     if rank == 0 {
                         skipped.iter().for_each(|s| eprintln!("thermosph: not restarting from {s}"));
                     }
                     Some(r)
                 }
-                file => Some(restart::read(Path::new(file), &case_text, &template)?),
+                file => Some(restart::read(Path::new(file), &case_text, &empty, total, &comm)?),
             }
         }
     };
     let restarted_from = restart.as_ref().map(|r| r.path.clone());
-    // Strips balanced for the particles as they are now; a new run's ranks each make only the
-    // particles of their own strip.
-    let xs: Vec<f64> = match &restart {
-        Some(r) => r.particles.pos.iter().map(|p| p.x).collect(),
-        None => initial_x(&prm),
+    // Strips balanced for the particles as they are now, whose ranks each hold only their own
+    // strip's particles: read from the restart file, or made anew.
+    let cuts = match &restart {
+        Some(r) => r.cuts.clone(),
+        None => MpiDomain::balanced_cuts(&initial_x(&prm), size),
     };
-    let total = xs.len() as u64;
-    let cuts = MpiDomain::balanced_cuts(&xs, size);
     let domain = MpiDomain::new(comm, &cuts, prm.support)?;
     let (lo, hi) = domain.strip();
-    let in_strip = |x: f64| x >= lo && x < hi;
     let (mine, state) = match restart {
-        Some(r) => {
-            let mut all = r.particles;
-            all.retain_owned(&xs.iter().map(|&x| in_strip(x)).collect::<Vec<bool>>());
-            (all, Some(r.state))
-        }
-        None => (initial_particles_where(&prm, |r| in_strip(r.x)), None),
+        Some(r) => (r.particles, Some(r.state)),
+        None => (initial_particles_where(&prm, |r| r.x >= lo && r.x < hi), None),
     };
-    drop(xs);
     let fluid = domain.sum_count(mine.kind.iter().filter(|&&k| k == FLUID).count() as u64);
 
     let (mut solver, mut writer, mut next_output) = match state {

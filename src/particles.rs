@@ -92,7 +92,7 @@ pub trait Column {
     /// Drop everything from index `n` on.
     fn truncate(&mut self, n: usize);
     /// Reorder: new element k is old element `order[k]`.
-    fn permute(&mut self, order: &[usize]);
+    fn permute(&mut self, cycles: &Cycles);
 }
 
 fn retain_by<T: Copy>(v: &mut Vec<T>, keep: &[bool]) {
@@ -104,26 +104,52 @@ fn retain_by<T: Copy>(v: &mut Vec<T>, keep: &[bool]) {
     });
 }
 
-/// New element k is old element `order[k]`, in place: each cycle of the permutation is walked
-/// once, so no second copy of the column is made (the cell order changes a few particles'
-/// places at a time, and its cycles are short).
-fn permute_in_place<T: Copy>(v: &mut [T], order: &[usize]) {
-    assert_eq!(v.len(), order.len(), "a permutation of every element");
-    let mut done = vec![0u64; v.len().div_ceil(64)];
-    let mark = |done: &mut [u64], k: usize| done[k / 64] |= 1 << (k % 64);
-    for start in 0..v.len() {
-        if done[start / 64] >> (start % 64) & 1 == 1 {
-            continue;
+/// A permutation (new element k is old element `order[k]`) as its cycles, to apply to many
+/// columns in place, so that no second copy of a column is made. The cycles are found once; a
+/// column then takes each cycle's moves in a sequence known in advance, so its loads do not wait
+/// on one another (walking `order` itself in every column took the first cell order of 1M
+/// particles 1.5 s longer than a gather into a new column).
+pub struct Cycles {
+    /// The elements of every cycle longer than one, cycle after cycle: k, order[k], ...
+    walk: Vec<u32>,
+    /// Where each cycle starts in `walk`, and its end.
+    starts: Vec<u32>,
+}
+
+impl Cycles {
+    /// The cycles of `order`, which must be a permutation of 0..order.len().
+    pub fn of(order: &[usize]) -> Self {
+        assert!(u32::try_from(order.len()).is_ok(), "fewer than 2^32 particles on a rank");
+        let mut done = vec![0u64; order.len().div_ceil(64)];
+        let (mut walk, mut starts) = (Vec::new(), vec![0u32]);
+        for first in 0..order.len() {
+            if done[first / 64] >> (first % 64) & 1 == 1 || order[first] == first {
+                continue;
+            }
+            let mut k = first;
+            loop {
+                done[k / 64] |= 1 << (k % 64);
+                walk.push(k as u32);
+                k = order[k];
+                if k == first {
+                    break;
+                }
+            }
+            starts.push(walk.len() as u32);
         }
-        let first = v[start];
-        let mut k = start;
-        mark(&mut done, k);
-        while order[k] != start {
-            v[k] = v[order[k]];
-            k = order[k];
-            mark(&mut done, k);
+        Self { walk, starts }
+    }
+
+    /// Permute `v`, which is as long as the order.
+    fn apply<T: Copy>(&self, v: &mut [T]) {
+        for c in self.starts.windows(2) {
+            let cycle = &self.walk[c[0] as usize..c[1] as usize];
+            let first = v[cycle[0] as usize];
+            for m in cycle.windows(2) {
+                v[m[0] as usize] = v[m[1] as usize];
+            }
+            v[cycle[cycle.len() - 1] as usize] = first;
         }
-        v[k] = first;
     }
 }
 
@@ -151,8 +177,8 @@ macro_rules! scalar_column {
             fn truncate(&mut self, n: usize) {
                 Vec::truncate(self, n)
             }
-            fn permute(&mut self, order: &[usize]) {
-                permute_in_place(self, order)
+            fn permute(&mut self, cycles: &Cycles) {
+                cycles.apply(self)
             }
         }
     };
@@ -184,8 +210,8 @@ impl Column for Vec<Vector> {
     fn truncate(&mut self, n: usize) {
         Vec::truncate(self, n)
     }
-    fn permute(&mut self, order: &[usize]) {
-        permute_in_place(self, order)
+    fn permute(&mut self, cycles: &Cycles) {
+        cycles.apply(self)
     }
 }
 
@@ -372,8 +398,10 @@ impl Particles {
 
     /// Reorder all particles (owned and halo alike): new k is old `order[k]`.
     pub fn permute(&mut self, order: &[usize]) {
+        assert_eq!(order.len(), self.len(), "a new place for every particle");
+        let cycles = Cycles::of(order);
         for f in self.fields() {
-            self.column_mut(f).expect("present").permute(order);
+            self.column_mut(f).expect("present").permute(&cycles);
         }
     }
 
@@ -430,7 +458,7 @@ mod tests {
             for order in [(0..n).collect(), shuffled, rotated, swapped] {
                 let old: Vec<f64> = (0..n).map(|k| k as f64 * 0.5 - 3.0).collect();
                 let mut v = old.clone();
-                permute_in_place(&mut v, &order);
+                Cycles::of(&order).apply(&mut v);
                 assert_eq!(v, order.iter().map(|&k| old[k]).collect::<Vec<_>>(), "n = {n}, order {order:?}");
             }
         }

@@ -7,10 +7,14 @@
 //! (every key outside `[run]` must agree), the fields the case needs, and a checksum of the data
 //! (the wrapping sum over particles of a hash of the particle's record, each 64-bit word mixed
 //! in with the splitmix64 finaliser, so every rank can add its block and the order of ranks does
-//! not matter).
+//! not matter). A rank reading a file keeps only its strip's particles and adds its part.
 
-use crate::particles::Particles;
+use crate::domain::MpiDomain;
+use crate::math::DIM;
+use crate::particles::{Field, Particles};
 use crate::solver::SolverState;
+use mpi::collective::{CommunicatorCollectives, SystemOperation};
+use mpi::topology::{Communicator, SimpleCommunicator};
 use anyhow::{bail, ensure, Context, Result};
 use std::path::{Path, PathBuf};
 
@@ -34,11 +38,13 @@ pub struct RunState {
     pub wall_seconds: f64,
 }
 
-/// A restart file read and checked: every particle (all owned), and the state.
+/// A restart file read and checked: this rank's strip of the particles, and the state.
 pub struct Restart {
     /// The file.
     pub path: PathBuf,
-    /// All particles, in global-id order.
+    /// The strip boundaries, balanced for the particles as the file has them.
+    pub cuts: Vec<f64>,
+    /// The particles of this rank's strip (all owned), in global-id order.
     pub particles: Particles,
     /// The run state.
     pub state: RunState,
@@ -60,9 +66,13 @@ pub fn checksum(records: &[f64], width: usize) -> u64 {
         .fold(0u64, u64::wrapping_add)
 }
 
-/// Read and check `path` for the case whose effective TOML is `case_text`; `template` is the
-/// case's initial particles (the fields it needs and the particle count).
-pub fn read(path: &Path, case_text: &str, template: &Particles) -> Result<Restart> {
+/// Read and check `path` for the case whose effective TOML is `case_text`, which has `count`
+/// particles with the fields of `empty` (the case's particles, none of them). Collective over
+/// `comm`: every rank reads the x coordinates and cuts the strips balanced for them, then keeps
+/// only its own strip's particles, reading one dataset at a time (8 bytes a particle for the
+/// coordinates, one dataset's words and the strip's records); the checksum is the sum of the
+/// ranks' parts. Every rank reads the same file, so all pass or fail each check together.
+pub fn read(path: &Path, case_text: &str, empty: &Particles, count: u64, comm: &SimpleCommunicator) -> Result<Restart> {
     let f = hdf5::File::open(path).map_err(|e| anyhow::anyhow!("{}: not a readable HDF5 file ({e}); it may be truncated", path.display()))?;
     let attr_text = |name: &str| -> Result<String> {
         let a = f.attr(name).map_err(|_| anyhow::anyhow!("{}: not a thermosph restart file: no `{name}` attribute", path.display()))?;
@@ -81,36 +91,48 @@ pub fn read(path: &Path, case_text: &str, template: &Particles) -> Result<Restar
     same_case(&attr_text("case")?, case_text).with_context(|| format!("{} was written by another case", path.display()))?;
     let state: RunState = serde_json::from_str(&attr_text("state")?).with_context(|| format!("{}: the `state` attribute", path.display()))?;
 
-    let fields = template.fields();
-    let n = template.len();
-    let width = template.width(&fields);
-    let mut records = vec![0.0f64; n * width];
+    let fields = empty.fields();
     let expected: Vec<&str> = fields.iter().map(|f| f.name()).collect();
-    let mut offset = 0;
-    for &field in &fields {
+    // Dataset `field`, whole, as f64 words (integers bit for bit), `width` words a particle.
+    let words_of = |field: Field, width: usize| -> Result<Vec<f64>> {
         let name = field.name();
         let ds = f.dataset(name).map_err(|_| anyhow::anyhow!("{}: no dataset `{name}`; this case needs {expected:?}", path.display()))?;
-        let w = template.column(field).expect("listed field").width();
         let words: Vec<f64> = match field {
-            crate::particles::Field::Gid => ds.read_raw::<u64>().map(|v| v.into_iter().map(f64::from_bits).collect()),
-            crate::particles::Field::Kind => ds.read_raw::<u8>().map(|v| v.into_iter().map(f64::from).collect()),
+            Field::Gid => ds.read_raw::<u64>().map(|v| v.into_iter().map(f64::from_bits).collect()),
+            Field::Kind => ds.read_raw::<u8>().map(|v| v.into_iter().map(f64::from).collect()),
             _ => ds.read_raw::<f64>(),
         }
         .with_context(|| format!("{}: reading dataset `{name}`", path.display()))?;
-        ensure!(words.len() == n * w, "{}: dataset `{name}` holds {} values, this case needs {}", path.display(), words.len(), n * w);
-        for (k, chunk) in words.chunks_exact(w).enumerate() {
-            records[k * width + offset..k * width + offset + w].copy_from_slice(chunk);
+        let needed = count * width as u64;
+        ensure!(words.len() as u64 == needed, "{}: dataset `{name}` holds {} values, this case needs {needed}", path.display(), words.len());
+        Ok(words)
+    };
+    let xs: Vec<f64> = words_of(Field::Position, DIM)?.into_iter().step_by(DIM).collect();
+    let cuts = MpiDomain::balanced_cuts(&xs, comm.size() as usize);
+    let (lo, hi) = MpiDomain::strip_of(&cuts, comm.rank() as usize);
+    let keep: Vec<bool> = xs.into_iter().map(|x| x >= lo && x < hi).collect();
+    let mine = keep.iter().filter(|&&k| k).count();
+
+    let width = empty.width(&fields);
+    let mut records = vec![0.0f64; mine * width];
+    let mut offset = 0;
+    for &field in &fields {
+        let w = empty.column(field).expect("listed field").width();
+        let words = words_of(field, w)?;
+        let kept = words.chunks_exact(w).zip(&keep).filter(|(_, &k)| k).map(|(chunk, _)| chunk);
+        for (record, chunk) in records.chunks_exact_mut(width).zip(kept) {
+            record[offset..offset + w].copy_from_slice(chunk);
         }
         offset += w;
     }
     let want = attr_u64("checksum")?;
-    let got = checksum(&records, width);
+    let mut got = 0u64;
+    comm.all_reduce_into(&checksum(&records, width), &mut got, SystemOperation::sum());
     ensure!(got == want, "{}: the data's checksum is {got:#018x} but the file records {want:#018x}: the file is corrupted", path.display());
-    let mut particles = template.clone();
-    particles.retain_owned(&[]);
+    let mut particles = empty.clone();
     particles.push_packed(&records, &fields);
     particles.n_owned = particles.len();
-    Ok(Restart { path: path.to_path_buf(), particles, state })
+    Ok(Restart { path: path.to_path_buf(), cuts, particles, state })
 }
 
 /// The restart files in `dir` (snapshots and checkpoints), newest step first.
@@ -131,10 +153,10 @@ fn candidates(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
 
 /// The newest restart file in `dir` that passes every check; the ones skipped on the way are
 /// returned with the reason.
-pub fn latest(dir: &Path, case_text: &str, template: &Particles) -> Result<(Restart, Vec<String>)> {
+pub fn latest(dir: &Path, case_text: &str, empty: &Particles, count: u64, comm: &SimpleCommunicator) -> Result<(Restart, Vec<String>)> {
     let mut skipped = Vec::new();
     for (_, path) in candidates(dir)? {
-        match read(&path, case_text, template) {
+        match read(&path, case_text, empty, count, comm) {
             Ok(r) => return Ok((r, skipped)),
             Err(e) => skipped.push(format!("{e:#}")),
         }

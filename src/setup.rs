@@ -51,6 +51,13 @@ fn lattice(prm: &Params, mut visit: impl FnMut(u64, Kind, Vector, f64)) {
     }
 }
 
+/// The number of particles of the case.
+pub fn particle_count(prm: &Params) -> usize {
+    let mut n = 0;
+    lattice(prm, |_, _, _, _| n += 1);
+    n
+}
+
 /// The x coordinate of every initial particle, in global id order (8 bytes a particle, for the
 /// strip boundaries before any rank makes its particles).
 pub fn initial_x(prm: &Params) -> Vec<f64> {

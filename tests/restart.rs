@@ -81,15 +81,17 @@ fn overwrite_first(file: &Path, name: &str, value: f64) {
     ds.write_raw(&v).unwrap();
 }
 
-fn restart_error(dir: &Path, restart: &str, extra: &[&str]) -> String {
+fn restart_error(ranks: usize, dir: &Path, restart: &str, extra: &[&str]) -> String {
     let a = cavity_args(&tmp("rejected"), 10, Some(restart), extra);
-    let out = mpirun(1, &a.iter().map(String::as_str).collect::<Vec<_>>());
+    let out = mpirun(ranks, &a.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(!out.status.success(), "restart from {restart} ({}) was accepted", dir.display());
     String::from_utf8_lossy(&out.stderr).to_string()
 }
 
 /// Corrupted, truncated, foreign and future-version files are rejected with the reason;
 /// `--restart latest` skips a corrupted newest checkpoint, says so, and takes the one before.
+/// On 2 ranks each rank reads only its strip and adds its part of the checksum: a value
+/// spoiled in one rank's strip is caught all the same.
 #[test]
 fn bad_restart_files_are_rejected_and_latest_skips_them() {
     let dir = tmp("bad");
@@ -97,16 +99,18 @@ fn bad_restart_files_are_rejected_and_latest_skips_them() {
     let (c200, c400) = (checkpoint(&dir, 200), checkpoint(&dir, 400));
 
     overwrite_first(&c400, "temperature", 0.123);
-    let e = restart_error(&dir, c400.to_str().unwrap(), &[]);
-    assert!(e.contains("checksum") && e.contains("corrupted"), "{e}");
+    for ranks in [1, 2] {
+        let e = restart_error(ranks, &dir, c400.to_str().unwrap(), &[]);
+        assert!(e.contains("checksum") && e.contains("corrupted"), "{ranks} ranks: {e}");
+    }
 
     let cut = dir.join("truncated.h5");
     let bytes = std::fs::read(&c200).unwrap();
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    let e = restart_error(&dir, cut.to_str().unwrap(), &[]);
+    let e = restart_error(1, &dir, cut.to_str().unwrap(), &[]);
     assert!(e.contains("truncated"), "{e}");
 
-    let e = restart_error(&dir, c200.to_str().unwrap(), &["fluid.prandtl=7.0"]);
+    let e = restart_error(1, &dir, c200.to_str().unwrap(), &["fluid.prandtl=7.0"]);
     assert!(e.contains("written by another case") && e.contains("fluid.prandtl"), "{e}");
 
     let future = dir.join("future.h5");
@@ -115,7 +119,7 @@ fn bad_restart_files_are_rejected_and_latest_skips_them() {
         let f = hdf5::File::open_rw(&future).unwrap();
         f.attr("format_version").unwrap().write_scalar(&99u64).unwrap();
     }
-    let e = restart_error(&dir, future.to_str().unwrap(), &[]);
+    let e = restart_error(1, &dir, future.to_str().unwrap(), &[]);
     assert!(e.contains("format version 99"), "{e}");
     std::fs::remove_file(&future).unwrap();
     std::fs::remove_file(&cut).unwrap();
@@ -123,7 +127,7 @@ fn bad_restart_files_are_rejected_and_latest_skips_them() {
     // latest: the final snapshot (step 400) and checkpoint 400 come first; spoil both.
     overwrite_first(&last_snapshot(&dir), "velocity", 1.0);
     let a = cavity_args(&dir, 300, Some("latest"), &[]);
-    let msg = mpirun_ok(1, &a.iter().map(String::as_str).collect::<Vec<_>>());
+    let msg = mpirun_ok(2, &a.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(msg.contains("not restarting from") && msg.contains("corrupted"), "{msg}");
     assert!(msg.contains("checkpoint_0000000200.h5 at step 200"), "{msg}");
 }
