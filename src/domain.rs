@@ -159,11 +159,11 @@ impl MpiDomain {
         (lo, hi)
     }
 
-    /// Strip boundaries that split `xs` into `ranks` nearly equal counts, placed midway between
-    /// neighbouring distinct x values.
-    pub fn balanced_cuts(xs: &[f64], ranks: usize) -> Vec<f64> {
-        let mut s = xs.to_vec();
-        s.sort_by(f64::total_cmp);
+    /// Strip boundaries that split the x values `xs` (sorted here, in place) into `ranks` nearly
+    /// equal counts, placed midway between neighbouring distinct values.
+    pub fn balanced_cuts(mut xs: Vec<f64>, ranks: usize) -> Vec<f64> {
+        xs.sort_by(f64::total_cmp);
+        let s = xs;
         (1..ranks)
             .map(|r| {
                 let k = (r * s.len() / ranks).clamp(1, s.len() - 1);
@@ -375,7 +375,7 @@ impl Domain for MpiDomain {
         }
         p.drop_halo();
         let mine: Vec<f64> = p.pos[..p.n_owned].iter().map(|r| r.x).collect();
-        let cuts = Self::balanced_cuts(&self.gather_all(&mine), self.size);
+        let cuts = Self::balanced_cuts(self.gather_all(&mine), self.size);
         if cuts.windows(2).any(|w| w[1] - w[0] < self.width) {
             return false;
         }

@@ -72,9 +72,10 @@ pub struct Summary {
     pub halo_bytes_per_step: f64,
     /// Peak resident memory, summed over ranks (bytes; Linux VmHWM, 0 where unknown).
     pub peak_memory_bytes: u64,
-    /// Of it, the resident pages mapped from files at the end of the run, summed over ranks
-    /// (bytes; Linux RssFile): the code and data of the program and its libraries, which do not
-    /// grow with the particle count and which the ranks of one node share.
+    /// The resident pages mapped from files at the end of the run, summed over ranks (bytes;
+    /// Linux RssFile, 0 where unknown): the code and data of the program and its libraries,
+    /// part of the peak, which do not grow with the particle count and which the ranks of one
+    /// node share.
     pub library_memory_bytes: u64,
     /// Share of the machine's CPU time that the hypervisor took (steal) during the time loop,
     /// on rank 0's node (Linux /proc/stat; null where unknown or the loop took less than a
@@ -109,7 +110,6 @@ pub struct RunOptions {
 
 /// Run a case on the ranks of `comm`.
 pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunOptions) -> Result<Summary> {
-    map_large_buffers_alone();
     let rank = comm.rank() as usize;
     let size = comm.size() as usize;
     if rank == 0 {
@@ -137,7 +137,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     // strip's particles: read from the restart file, or made anew.
     let cuts = match &restart {
         Some(r) => r.cuts.clone(),
-        None => MpiDomain::balanced_cuts(&initial_x(&prm), size),
+        None => MpiDomain::balanced_cuts(initial_x(&prm), size),
     };
     let domain = MpiDomain::new(comm, &cuts, prm.support)?;
     let (lo, hi) = domain.strip();
@@ -301,26 +301,6 @@ fn centre_lines(prm: &Params, gathered: &[f64]) -> (CentreLineMaxima, Option<Lid
         centre_line_maxima(&k, &pos, &vel, prm.width, prm.height, 400),
         lid.and_then(|u| lid_driven_errors(&k, &pos, &vel, prm.width, u, u * prm.width / prm.nu)),
     ))
-}
-
-/// Every heap buffer of 128 KiB or more gets a mapping of its own, returned to the system when
-/// it is freed (glibc's `M_MMAP_THRESHOLD`, fixed at its initial value). By default glibc raises
-/// the threshold to the size of each such buffer freed, up to 32 MiB, and buffers below it then
-/// come from the heap, whose freed middle stays resident: the columns re-allocated when the
-/// particles are put back in cell order left holes that took the peak resident memory of 1M
-/// particles on 2 ranks from 693 to 818 bytes per particle. A threshold set in the environment
-/// (`MALLOC_MMAP_THRESHOLD_`) is left alone.
-fn map_large_buffers_alone() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    if std::env::var_os("MALLOC_MMAP_THRESHOLD_").is_none() {
-        extern "C" {
-            fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
-        }
-        const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
-        // SAFETY: mallopt only changes an allocator setting; it returns 0 if it refused, and
-        // then the default stays, which is correct, only less frugal.
-        unsafe { mallopt(M_MMAP_THRESHOLD, 128 * 1024) };
-    }
 }
 
 /// A memory size of this process from /proc/self/status (`VmHWM`, the peak resident set;

@@ -60,6 +60,30 @@ fn load(path: &PathBuf, sets: &[String]) -> Result<(case::Case, params::Params, 
     Ok((c, prm, effective, text))
 }
 
+/// Every heap buffer of 128 KiB or more gets a mapping of its own, returned to the system when
+/// it is freed (glibc's `M_MMAP_THRESHOLD`, fixed at its initial value). By default glibc raises
+/// the threshold to the size of each such buffer freed, up to 32 MiB, and buffers below it then
+/// come from the heap, whose freed middle stays resident: the columns re-allocated when the
+/// particles are put back in cell order left holes that took the peak resident memory of 1M
+/// particles on 2 ranks from 693 to 818 bytes per particle. A threshold set in the environment
+/// (`MALLOC_MMAP_THRESHOLD_`, or `glibc.malloc.mmap_threshold` in `GLIBC_TUNABLES`) is left
+/// alone. The program sets it for its whole process, before any particle is made; the library
+/// leaves the allocator to its user.
+fn map_large_buffers_alone() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    if std::env::var_os("MALLOC_MMAP_THRESHOLD_").is_none()
+        && !std::env::var("GLIBC_TUNABLES").is_ok_and(|t| t.contains("glibc.malloc.mmap_threshold"))
+    {
+        extern "C" {
+            fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
+        }
+        const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
+        // SAFETY: mallopt only changes an allocator setting; it returns 0 if it refused, and
+        // then the default stays, which is correct, only less frugal.
+        unsafe { mallopt(M_MMAP_THRESHOLD, 128 * 1024) };
+    }
+}
+
 fn main() {
     let cli = Cli::parse();
     match cli.command {
@@ -74,6 +98,7 @@ fn main() {
             }
         },
         Command::Run { case, out, max_steps, sets, restart } => {
+            map_large_buffers_alone();
             let universe = mpi::initialize().expect("MPI initialises once");
             install_abort_hook();
             thermosph::stop::install();

@@ -91,7 +91,7 @@ pub trait Column {
     fn retain_mask(&mut self, keep: &[bool]);
     /// Drop everything from index `n` on.
     fn truncate(&mut self, n: usize);
-    /// Reorder: new element k is old element `order[k]`.
+    /// Reorder by the permutation `cycles` (new element k is old element `order[k]`).
     fn permute(&mut self, cycles: &Cycles);
 }
 
@@ -110,6 +110,8 @@ fn retain_by<T: Copy>(v: &mut Vec<T>, keep: &[bool]) {
 /// on one another (walking `order` itself in every column took the first cell order of 1M
 /// particles 1.5 s longer than a gather into a new column).
 pub struct Cycles {
+    /// The length of the order.
+    len: usize,
     /// The elements of every cycle longer than one, cycle after cycle: k, order[k], ...
     walk: Vec<u32>,
     /// Where each cycle starts in `walk`, and its end.
@@ -128,6 +130,7 @@ impl Cycles {
             }
             let mut k = first;
             loop {
+                assert!(done[k / 64] >> (k % 64) & 1 == 0, "the order is not a permutation: {k} comes twice");
                 done[k / 64] |= 1 << (k % 64);
                 walk.push(k as u32);
                 k = order[k];
@@ -137,11 +140,12 @@ impl Cycles {
             }
             starts.push(walk.len() as u32);
         }
-        Self { walk, starts }
+        Self { len: order.len(), walk, starts }
     }
 
     /// Permute `v`, which is as long as the order.
     fn apply<T: Copy>(&self, v: &mut [T]) {
+        assert_eq!(v.len(), self.len, "a column as long as the order");
         for c in self.starts.windows(2) {
             let cycle = &self.walk[c[0] as usize..c[1] as usize];
             let first = v[cycle[0] as usize];
@@ -461,6 +465,10 @@ mod tests {
                 Cycles::of(&order).apply(&mut v);
                 assert_eq!(v, order.iter().map(|&k| old[k]).collect::<Vec<_>>(), "n = {n}, order {order:?}");
             }
+        }
+        // An order that is not a permutation stops at once, rather than walking for ever.
+        for bad in [vec![1, 2, 1], vec![1, 1], vec![0, 0]] {
+            assert!(std::panic::catch_unwind(|| Cycles::of(&bad)).is_err(), "{bad:?} taken for a permutation");
         }
     }
 

@@ -69,10 +69,36 @@ pub fn checksum(records: &[f64], width: usize) -> u64 {
 /// Read and check `path` for the case whose effective TOML is `case_text`, which has `count`
 /// particles with the fields of `empty` (the case's particles, none of them). Collective over
 /// `comm`: every rank reads the x coordinates and cuts the strips balanced for them, then keeps
-/// only its own strip's particles, reading one dataset at a time (8 bytes a particle for the
-/// coordinates, one dataset's words and the strip's records); the checksum is the sum of the
-/// ranks' parts. Every rank reads the same file, so all pass or fail each check together.
+/// only its own strip's particles, reading one dataset at a time; the checksum is the sum of the
+/// ranks' parts. Whatever happens on a rank, the ranks then compare once, so they all accept or
+/// all reject the file.
 pub fn read(path: &Path, case_text: &str, empty: &Particles, count: u64, comm: &SimpleCommunicator) -> Result<Restart> {
+    let strip = read_strip(path, case_text, empty, count, comm.size() as usize, comm.rank() as usize);
+    let mine = [u64::from(strip.is_err()), strip.as_ref().map_or(0, |s| s.checksum_part)];
+    let mut sums = [0u64; 2];
+    comm.all_reduce_into(&mine[..], &mut sums[..], SystemOperation::sum());
+    let s = strip?;
+    ensure!(sums[0] == 0, "{}: {} other rank(s) could not read it", path.display(), sums[0]);
+    let got = sums[1];
+    ensure!(got == s.checksum, "{}: the data's checksum is {got:#018x} but the file records {:#018x}: the file is corrupted", path.display(), s.checksum);
+    Ok(Restart { path: path.to_path_buf(), cuts: s.cuts, particles: s.particles, state: s.state })
+}
+
+/// One rank's reading of a restart file, before the ranks compare.
+struct Strip {
+    cuts: Vec<f64>,
+    particles: Particles,
+    state: RunState,
+    /// This rank's part of the checksum (`checksum` of its records).
+    checksum_part: u64,
+    /// The checksum the file records.
+    checksum: u64,
+}
+
+/// The checks and the strip of rank `rank` of `ranks` (see `read`): the transient memory is one
+/// dataset at a time (at most 16 bytes a particle) and the x coordinates (8), besides the
+/// strip's records and particles.
+fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks: usize, rank: usize) -> Result<Strip> {
     let f = hdf5::File::open(path).map_err(|e| anyhow::anyhow!("{}: not a readable HDF5 file ({e}); it may be truncated", path.display()))?;
     let attr_text = |name: &str| -> Result<String> {
         let a = f.attr(name).map_err(|_| anyhow::anyhow!("{}: not a thermosph restart file: no `{name}` attribute", path.display()))?;
@@ -108,8 +134,10 @@ pub fn read(path: &Path, case_text: &str, empty: &Particles, count: u64, comm: &
         Ok(words)
     };
     let xs: Vec<f64> = words_of(Field::Position, DIM)?.into_iter().step_by(DIM).collect();
-    let cuts = MpiDomain::balanced_cuts(&xs, comm.size() as usize);
-    let (lo, hi) = MpiDomain::strip_of(&cuts, comm.rank() as usize);
+    let bad = xs.iter().filter(|x| !x.is_finite()).count();
+    ensure!(bad == 0, "{}: {bad} particles have a non-finite position: the state a guard stopped a run on is kept for inspection, not to continue from", path.display());
+    let cuts = MpiDomain::balanced_cuts(xs.clone(), ranks);
+    let (lo, hi) = MpiDomain::strip_of(&cuts, rank);
     let keep: Vec<bool> = xs.into_iter().map(|x| x >= lo && x < hi).collect();
     let mine = keep.iter().filter(|&&k| k).count();
 
@@ -125,14 +153,11 @@ pub fn read(path: &Path, case_text: &str, empty: &Particles, count: u64, comm: &
         }
         offset += w;
     }
-    let want = attr_u64("checksum")?;
-    let mut got = 0u64;
-    comm.all_reduce_into(&checksum(&records, width), &mut got, SystemOperation::sum());
-    ensure!(got == want, "{}: the data's checksum is {got:#018x} but the file records {want:#018x}: the file is corrupted", path.display());
+    let checksum = attr_u64("checksum")?;
     let mut particles = empty.clone();
     particles.push_packed(&records, &fields);
     particles.n_owned = particles.len();
-    Ok(Restart { path: path.to_path_buf(), cuts, particles, state })
+    Ok(Strip { cuts, particles, state, checksum_part: self::checksum(&records, width), checksum })
 }
 
 /// The restart files in `dir` (snapshots and checkpoints), newest step first.
@@ -154,8 +179,17 @@ fn candidates(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
 /// The newest restart file in `dir` that passes every check; the ones skipped on the way are
 /// returned with the reason.
 pub fn latest(dir: &Path, case_text: &str, empty: &Particles, count: u64, comm: &SimpleCommunicator) -> Result<(Restart, Vec<String>)> {
+    // Every rank must see the same files, in the same order, or they would read different ones.
+    let found = candidates(dir);
+    let print = found.as_ref().map_or(u64::MAX, |list| {
+        list.iter().fold(0, |h, (step, path)| path.as_os_str().as_encoded_bytes().iter().fold(mix(h ^ step), |h, &b| mix(h ^ u64::from(b))))
+    });
+    let mut most = [0u64; 2];
+    comm.all_reduce_into(&[print, !print][..], &mut most[..], SystemOperation::max());
+    let found = found?;
+    ensure!(most == [print, !print], "the ranks see different restart files in {}: a run continues only from a folder they all share", dir.display());
     let mut skipped = Vec::new();
-    for (_, path) in candidates(dir)? {
+    for (_, path) in found {
         match read(&path, case_text, empty, count, comm) {
             Ok(r) => return Ok((r, skipped)),
             Err(e) => skipped.push(format!("{e:#}")),

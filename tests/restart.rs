@@ -72,12 +72,14 @@ fn a_restart_continues_bitwise_on_any_rank_count() {
     }
 }
 
-/// Write `value` into element 0 of dataset `name` of `file`, leaving a valid HDF5 file.
-fn overwrite_first(file: &Path, name: &str, value: f64) {
+/// Write `value` into the first word (`last` false) or the last word of dataset `name` of
+/// `file`, leaving a valid HDF5 file.
+fn overwrite(file: &Path, name: &str, last: bool, value: f64) {
     let f = hdf5::File::open_rw(file).unwrap();
     let ds = f.dataset(name).unwrap();
     let mut v: Vec<f64> = ds.read_raw().unwrap();
-    v[0] = value;
+    let k = if last { v.len() - 1 } else { 0 };
+    v[k] = value;
     ds.write_raw(&v).unwrap();
 }
 
@@ -98,11 +100,27 @@ fn bad_restart_files_are_rejected_and_latest_skips_them() {
     run_cavity(2, &dir, 400, None);
     let (c200, c400) = (checkpoint(&dir, 200), checkpoint(&dir, 400));
 
-    overwrite_first(&c400, "temperature", 0.123);
-    for ranks in [1, 2] {
-        let e = restart_error(ranks, &dir, c400.to_str().unwrap(), &[]);
-        assert!(e.contains("checksum") && e.contains("corrupted"), "{ranks} ranks: {e}");
+    // The first particle lies in rank 0's strip, the last (a wall particle at the right) in
+    // rank 1's.
+    for last in [false, true] {
+        let spoiled = dir.join("spoiled.h5");
+        std::fs::copy(&c400, &spoiled).unwrap();
+        overwrite(&spoiled, "temperature", last, 0.123);
+        for ranks in [1, 2] {
+            let e = restart_error(ranks, &dir, spoiled.to_str().unwrap(), &[]);
+            assert!(e.contains("checksum") && e.contains("corrupted"), "{ranks} ranks, last {last}: {e}");
+        }
+        std::fs::remove_file(&spoiled).unwrap();
     }
+    overwrite(&c400, "temperature", false, 0.123);
+
+    // A non-finite position (a state a guard stopped on) is named as such.
+    let stopped = dir.join("stopped.h5");
+    std::fs::copy(&c200, &stopped).unwrap();
+    overwrite(&stopped, "position", false, f64::NAN);
+    let e = restart_error(2, &dir, stopped.to_str().unwrap(), &[]);
+    assert!(e.contains("1 particles have a non-finite position"), "{e}");
+    std::fs::remove_file(&stopped).unwrap();
 
     let cut = dir.join("truncated.h5");
     let bytes = std::fs::read(&c200).unwrap();
@@ -125,7 +143,7 @@ fn bad_restart_files_are_rejected_and_latest_skips_them() {
     std::fs::remove_file(&cut).unwrap();
 
     // latest: the final snapshot (step 400) and checkpoint 400 come first; spoil both.
-    overwrite_first(&last_snapshot(&dir), "velocity", 1.0);
+    overwrite(&last_snapshot(&dir), "velocity", false, 1.0);
     let a = cavity_args(&dir, 300, Some("latest"), &[]);
     let msg = mpirun_ok(2, &a.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(msg.contains("not restarting from") && msg.contains("corrupted"), "{msg}");

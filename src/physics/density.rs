@@ -15,6 +15,7 @@ use crate::particles::{Particles, FLUID};
 pub struct DensityScratch {
     /// What each particle counts as: 1 for fluid, rho_rest/rho0 for a wall particle.
     weights: Vec<f64>,
+    /// Every particle's sum, halo and wall particles' too.
     sums: Vec<f64>,
 }
 
