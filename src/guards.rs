@@ -3,6 +3,7 @@
 //! a time step collapsing below its floor). No warn-and-continue: the driver writes a final
 //! snapshot for inspection and the job exits non-zero with the step, the particle and the cause.
 
+use crate::math::{Vector, DIM};
 use crate::params::Params;
 use crate::particles::{Particles, FLUID};
 
@@ -31,31 +32,42 @@ impl std::fmt::Display for GuardStop {
 impl std::error::Error for GuardStop {}
 
 /// The first owned fluid particle whose position is non-finite, outside the domain or behind
-/// the surface of a wall.
+/// the surface of a wall. A pass without branches over all of them comes first; only when it
+/// finds one is the first one sought, with its cause.
 pub fn escaped(p: &Particles, prm: &Params) -> Option<String> {
     let (lo, hi) = (prm.origin(), prm.far_corner());
+    // False for a NaN or infinite coordinate too.
+    let in_box = |x: &Vector| (0..DIM).fold(true, |ok, d| ok & (x[d] > lo[d]) & (x[d] < hi[d]));
+    let wall_entered = |x: &Vector| prm.walls.iter().find(|w| w.distance(x) < 0.0);
+    let clear_of_walls = |x: &Vector| prm.walls.iter().fold(true, |ok, w| ok & (w.distance(x) >= 0.0));
+    if all_owned_fluid(p, &p.pos, |x| in_box(x) & clear_of_walls(x)) {
+        return None;
+    }
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let x = p.pos[i];
         let state = || match &p.vel {
             Some(v) => format!("(position {:?}, velocity {:?})", x.as_slice(), v[i].as_slice()),
             None => format!("(position {:?})", x.as_slice()),
         };
-        let inside = x.iter().all(|c| c.is_finite()) && (0..crate::math::DIM).all(|d| x[d] > lo[d] && x[d] < hi[d]);
-        if !inside {
+        if !in_box(&x) {
             return Some(format!("in the next drift, fluid particle {} left the domain {}", p.gid[i], state()));
         }
-        prm.walls
-            .iter()
-            .find(|w| w.distance(&x) < 0.0)
-            .map(|w| format!("in the next drift, fluid particle {} entered the {} wall {}", p.gid[i], w.side, state()))
+        wall_entered(&x).map(|w| format!("in the next drift, fluid particle {} entered the {} wall {}", p.gid[i], w.side, state()))
     })
 }
 
 /// The first owned fluid particle with a non-finite velocity, acceleration, temperature or
-/// heating rate, or a number density outside `DENSITY_BOUNDS`.
+/// heating rate, or a number density outside `DENSITY_BOUNDS`. As in `escaped`, a pass without
+/// branches comes first.
 pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
     // The bounds on n itself, so that no particle divides.
     let n_bounds = DENSITY_BOUNDS.0 * prm.n0..=DENSITY_BOUNDS.1 * prm.n0;
+    let finite_vectors = |f: &Option<Vec<Vector>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, |v| v.iter().fold(true, |ok, c| ok & c.is_finite())));
+    let finite_scalars = |f: &Option<Vec<f64>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, |v| v.is_finite()));
+    let in_bounds = all_owned_fluid(p, &p.n, |n| (*n >= *n_bounds.start()) & (*n <= *n_bounds.end()));
+    if finite_vectors(&p.vel) & finite_vectors(&p.acc) & finite_scalars(&p.temp) & finite_scalars(&p.energy_rate) & in_bounds {
+        return None;
+    }
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let finite = |name: &str, ok: bool| (!ok).then(|| format!("fluid particle {} has a non-finite {name}", p.gid[i]));
         finite("velocity", p.vel.as_ref().map_or(true, |v| v[i].iter().all(|c| c.is_finite())))
@@ -75,4 +87,12 @@ pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
                 })
             })
     })
+}
+
+/// Whether `ok` holds for `field` of every owned fluid particle: every particle is visited, with
+/// no branch and no early exit, so that the pass compiles to straight-line (vector) code.
+#[inline(always)]
+fn all_owned_fluid<T>(p: &Particles, field: &[T], ok: impl Fn(&T) -> bool) -> bool {
+    let n = p.n_owned;
+    p.kind[..n].iter().zip(&field[..n]).fold(true, |all, (&kind, x)| all & ((kind != FLUID) | ok(x)))
 }

@@ -89,6 +89,40 @@ fn a_particle_behind_a_wall_stops_the_run() {
     assert!(cause.contains("fluid particle 0 entered the left wall"), "{cause}");
 }
 
+/// The guards find a bad state in any owned fluid particle, not only in the first: each
+/// cause, set on one particle in the middle of the arrays, is named with that particle.
+#[test]
+fn the_guards_name_each_cause_wherever_it_is() {
+    use thermosph::guards::{escaped, unphysical};
+    use thermosph::particles::{Particles, FLUID};
+    let prm = shipped("cavity_ra1e5_boussinesq.toml");
+    // After one step every field the guards read is set.
+    let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+    s.advance().unwrap();
+    let clean = s.p.clone();
+    assert!(escaped(&clean, &prm).is_none() && unphysical(&clean, &prm).is_none());
+    let fluid: Vec<usize> = (0..clean.n_owned).filter(|&i| clean.kind[i] == FLUID).collect();
+    let k = fluid[fluid.len() / 2];
+    let (dx, n0) = (prm.dx, prm.n0);
+    let spoils: [(&str, fn(&mut Particles, usize, f64, f64)); 9] = [
+        ("left the domain", |p, k, _, _| p.pos[k].y = f64::NAN),
+        ("left the domain", |p, k, _, _| p.pos[k].x = 1e9),
+        ("entered the left wall", |p, k, dx, _| p.pos[k].x = -0.1 * dx),
+        ("non-finite velocity", |p, k, _, _| p.vel.as_mut().unwrap()[k].x = f64::NAN),
+        ("non-finite acceleration", |p, k, _, _| p.acc.as_mut().unwrap()[k].y = f64::INFINITY),
+        ("non-finite temperature", |p, k, _, _| p.temp.as_mut().unwrap()[k] = f64::NAN),
+        ("non-finite heating rate", |p, k, _, _| p.energy_rate.as_mut().unwrap()[k] = f64::NEG_INFINITY),
+        ("number density 3.0000 n0", |p, k, _, n0| p.n[k] = 3.0 * n0),
+        ("number density 0.4000 n0", |p, k, _, n0| p.n[k] = 0.4 * n0),
+    ];
+    for (cause, spoil) in spoils {
+        let mut p = clean.clone();
+        spoil(&mut p, k, dx, n0);
+        let msg = escaped(&p, &prm).or_else(|| unphysical(&p, &prm)).unwrap_or_else(|| panic!("{cause}: no guard tripped"));
+        assert!(msg.contains(cause) && msg.contains(&format!("particle {} ", p.gid[k])), "{cause}: {msg}");
+    }
+}
+
 /// Each rank makes only the particles of its strip: strip by strip, they are the case's
 /// particles, every field of them (with the conductivity of the slab's regions), in the order
 /// of the whole set.

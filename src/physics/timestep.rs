@@ -1,23 +1,22 @@
 //! Time-step limits (docs/PHYSICS.md): acoustic 0.25 h/(c0 + |v|max), viscous 0.125 h^2/nu,
 //! thermal 0.125 h^2/a, force 0.25 sqrt(h/|a|max). The caller takes the global minimum.
 
+use crate::math::Vector;
 use crate::particles::{Particles, FLUID};
 
-/// Largest speed and acceleration among the owned fluid particles.
+/// Largest speed and acceleration among the owned fluid particles: the largest squared norm,
+/// then one square root, which is the largest norm exactly (the root is correctly rounded and
+/// monotonic), without a root per particle. A NaN is passed over, as `f64::max` does (the
+/// guards catch it).
 pub fn local_maxima(p: &Particles) -> (f64, f64) {
-    let (mut v, mut a) = (0.0f64, 0.0f64);
-    for i in 0..p.n_owned {
-        if p.kind[i] != FLUID {
-            continue;
-        }
-        if let Some(vel) = &p.vel {
-            v = v.max(vel[i].norm());
-        }
-        if let Some(acc) = &p.acc {
-            a = a.max(acc[i].norm());
-        }
-    }
-    (v, a)
+    let n = p.n_owned;
+    let largest = |field: &Option<Vec<Vector>>| {
+        field.as_ref().map_or(0.0, |f| {
+            let squares = p.kind[..n].iter().zip(&f[..n]).map(|(&kind, x)| if kind == FLUID { x.norm_squared() } else { 0.0 });
+            squares.fold(0.0f64, |m, s| if s > m { s } else { m }).sqrt()
+        })
+    };
+    (largest(&p.vel), largest(&p.acc))
 }
 
 /// The four limits (s) given the global maxima: (acoustic, viscous, thermal, force).
