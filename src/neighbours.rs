@@ -254,10 +254,13 @@ impl Neighbours {
         // Counting sort by cell, then by global id inside each cell.
         self.linear.clear();
         self.linear.extend(pos.iter().map(|x| linear(&cell(x)) as u32));
+        // The particles are stored in cell order (`cell_order`, every few steps), so they come
+        // in runs of one cell: each run is counted and placed at once, rather than by one
+        // increment after another of the same counter, each waiting for the last.
         self.cell_start.clear();
         self.cell_start.resize(ncells + 1, 0);
-        for &l in &self.linear {
-            self.cell_start[l as usize + 1] += 1;
+        for run in self.linear.chunk_by(|a, b| a == b) {
+            self.cell_start[run[0] as usize + 1] += run.len();
         }
         for k in 0..ncells {
             self.cell_start[k + 1] += self.cell_start[k];
@@ -265,10 +268,12 @@ impl Neighbours {
         self.sorted.resize(pos.len(), 0);
         self.fill.clear();
         self.fill.extend_from_slice(&self.cell_start);
-        for (i, &l) in self.linear.iter().enumerate() {
-            let l = l as usize;
-            self.sorted[self.fill[l]] = i as u32;
-            self.fill[l] += 1;
+        let mut first = 0;
+        for run in self.linear.chunk_by(|a, b| a == b) {
+            let at = &mut self.fill[run[0] as usize];
+            self.sorted[*at..*at + run.len()].iter_mut().zip(first as u32..).for_each(|(s, i)| *s = i);
+            *at += run.len();
+            first += run.len();
         }
         for k in 0..ncells {
             self.sorted[self.cell_start[k]..self.cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
