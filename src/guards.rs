@@ -61,21 +61,23 @@ pub fn escaped(p: &Particles, prm: &Params) -> Option<String> {
 /// branches comes first.
 pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
     // The bounds on n itself, so that no particle divides.
-    let n_bounds = DENSITY_BOUNDS.0 * prm.n0..=DENSITY_BOUNDS.1 * prm.n0;
-    let finite_vectors = |f: &Option<Vec<Vector>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, |v| v.iter().fold(true, |ok, c| ok & c.is_finite())));
-    let finite_scalars = |f: &Option<Vec<f64>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, |v| v.is_finite()));
-    let in_bounds = all_owned_fluid(p, &p.n, |n| (*n >= *n_bounds.start()) & (*n <= *n_bounds.end()));
-    if finite_vectors(&p.vel) & finite_vectors(&p.acc) & finite_scalars(&p.temp) & finite_scalars(&p.energy_rate) & in_bounds {
+    let (n_lo, n_hi) = (DENSITY_BOUNDS.0 * prm.n0, DENSITY_BOUNDS.1 * prm.n0);
+    let finite_vector = |v: &Vector| v.iter().fold(true, |ok, c| ok & c.is_finite());
+    let finite_scalar = |v: &f64| v.is_finite();
+    let in_bounds = |n: &f64| (*n >= n_lo) & (*n <= n_hi);
+    let all_vectors = |f: &Option<Vec<Vector>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, finite_vector));
+    let all_scalars = |f: &Option<Vec<f64>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, finite_scalar));
+    if all_vectors(&p.vel) & all_vectors(&p.acc) & all_scalars(&p.temp) & all_scalars(&p.energy_rate) & all_owned_fluid(p, &p.n, in_bounds) {
         return None;
     }
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let finite = |name: &str, ok: bool| (!ok).then(|| format!("fluid particle {} has a non-finite {name}", p.gid[i]));
-        finite("velocity", p.vel.as_ref().map_or(true, |v| v[i].iter().all(|c| c.is_finite())))
-            .or_else(|| finite("acceleration", p.acc.as_ref().map_or(true, |a| a[i].iter().all(|c| c.is_finite()))))
-            .or_else(|| finite("temperature", p.temp.as_ref().map_or(true, |t| t[i].is_finite())))
-            .or_else(|| finite("heating rate", p.energy_rate.as_ref().map_or(true, |r| r[i].is_finite())))
+        finite("velocity", p.vel.as_ref().map_or(true, |v| finite_vector(&v[i])))
+            .or_else(|| finite("acceleration", p.acc.as_ref().map_or(true, |a| finite_vector(&a[i]))))
+            .or_else(|| finite("temperature", p.temp.as_ref().map_or(true, |t| finite_scalar(&t[i]))))
+            .or_else(|| finite("heating rate", p.energy_rate.as_ref().map_or(true, |r| finite_scalar(&r[i]))))
             .or_else(|| {
-                (!n_bounds.contains(&p.n[i])).then(|| {
+                (!in_bounds(&p.n[i])).then(|| {
                     format!(
                         "fluid particle {} has number density {:.4} n0, outside [{}, {}] n0 (position {:?})",
                         p.gid[i],

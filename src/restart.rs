@@ -77,11 +77,23 @@ pub fn read(path: &Path, case_text: &str, empty: &Particles, count: u64, comm: &
     let mine = [u64::from(strip.is_err()), strip.as_ref().map_or(0, |s| s.checksum_part)];
     let mut sums = [0u64; 2];
     comm.all_reduce_into(&mine[..], &mut sums[..], SystemOperation::sum());
+    // The checksum each rank read from the file must be the same, or ranks that see different
+    // files under one name could decide differently.
+    let same_record = same_on_every_rank(comm, strip.as_ref().map_or(0, |s| s.checksum));
     let s = strip?;
     ensure!(sums[0] == 0, "{}: {} other rank(s) could not read it", path.display(), sums[0]);
+    ensure!(same_record, "{}: the ranks read different checksums in it: they do not all see the same file", path.display());
     let got = sums[1];
     ensure!(got == s.checksum, "{}: the data's checksum is {got:#018x} but the file records {:#018x}: the file is corrupted", path.display(), s.checksum);
     Ok(Restart { path: path.to_path_buf(), cuts: s.cuts, particles: s.particles, state: s.state })
+}
+
+/// Whether every rank passed the same `x` (collective): the largest of x and of !x over the
+/// ranks are x and !x only if no rank's x differs.
+fn same_on_every_rank(comm: &SimpleCommunicator, x: u64) -> bool {
+    let mut most = [0u64; 2];
+    comm.all_reduce_into(&[x, !x][..], &mut most[..], SystemOperation::max());
+    most == [x, !x]
 }
 
 /// One rank's reading of a restart file, before the ranks compare.
@@ -184,10 +196,9 @@ pub fn latest(dir: &Path, case_text: &str, empty: &Particles, count: u64, comm: 
     let print = found.as_ref().map_or(u64::MAX, |list| {
         list.iter().fold(0, |h, (step, path)| path.as_os_str().as_encoded_bytes().iter().fold(mix(h ^ step), |h, &b| mix(h ^ u64::from(b))))
     });
-    let mut most = [0u64; 2];
-    comm.all_reduce_into(&[print, !print][..], &mut most[..], SystemOperation::max());
+    let same = same_on_every_rank(comm, print);
     let found = found?;
-    ensure!(most == [print, !print], "the ranks see different restart files in {}: a run continues only from a folder they all share", dir.display());
+    ensure!(same, "the ranks see different restart files in {}: a run continues only from a folder they all share", dir.display());
     let mut skipped = Vec::new();
     for (_, path) in found {
         match read(&path, case_text, empty, count, comm) {
