@@ -172,7 +172,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         if let Err(e) = solver.advance() {
             // A guard stops every rank at once: the state it tripped on is kept for inspection.
             if e.is::<GuardStop>() {
-                let path = writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
+                let path = writer.guard_snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
                 return Err(e.context(format!("final snapshot {}", path.display())));
             }
             return Err(e);

@@ -53,9 +53,19 @@ impl SnapshotWriter {
     /// Write the next snapshot collectively (every rank must call this); `next_output` is the
     /// time of the one after it.
     pub fn snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64) -> Result<PathBuf> {
+        self.write_snapshot(comm, p, solver, next_output, false)
+    }
+
+    /// Write the final snapshot of a run a guard stopped, as `snapshot`, marked so that no run
+    /// continues from it (`RunState::stopped_by_guard`).
+    pub fn guard_snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64) -> Result<PathBuf> {
+        self.write_snapshot(comm, p, solver, next_output, true)
+    }
+
+    fn write_snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64, stopped_by_guard: bool) -> Result<PathBuf> {
         let name = format!("snap_{:06}.h5", self.written.len());
         self.written.push((name.clone(), solver.step, solver.time));
-        let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm) };
+        let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm), stopped_by_guard };
         let path = self.write(comm, p, &name, &state)?;
         if comm.rank() == 0 {
             self.write_xdmf()?;
@@ -66,7 +76,7 @@ impl SnapshotWriter {
     /// Write a checkpoint collectively and delete all but the newest `keep` checkpoints.
     pub fn checkpoint(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64, keep: usize) -> Result<PathBuf> {
         let name = format!("checkpoint_{:010}.h5", solver.step);
-        let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm) };
+        let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm), stopped_by_guard: false };
         let path = self.write(comm, p, &name, &state)?;
         if comm.rank() == 0 {
             let mut old: Vec<PathBuf> = std::fs::read_dir(&self.dir)?

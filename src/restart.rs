@@ -36,6 +36,11 @@ pub struct RunState {
     /// slowest rank's). Files written before it was recorded read as 0.
     #[serde(default)]
     pub wall_seconds: f64,
+    /// Whether a guard stopped the run in this state: the final snapshot it leaves is for
+    /// inspection, and no run continues from it. Files written before it was recorded read as
+    /// false.
+    #[serde(default)]
+    pub stopped_by_guard: bool,
 }
 
 /// A restart file read and checked: this rank's strip of the particles, and the state.
@@ -128,6 +133,7 @@ fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks
     ensure!(version == FORMAT_VERSION, "{}: format version {version}; this thermosph reads version {FORMAT_VERSION}", path.display());
     same_case(&attr_text("case")?, case_text).with_context(|| format!("{} was written by another case", path.display()))?;
     let state: RunState = serde_json::from_str(&attr_text("state")?).with_context(|| format!("{}: the `state` attribute", path.display()))?;
+    ensure!(!state.stopped_by_guard, "{}: a guard stopped the run in this state, after step {}: it is kept for inspection, not to continue from", path.display(), state.solver.step);
 
     let fields = empty.fields();
     let expected: Vec<&str> = fields.iter().map(|f| f.name()).collect();
@@ -147,7 +153,7 @@ fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks
     };
     let xs: Vec<f64> = words_of(Field::Position, DIM)?.into_iter().step_by(DIM).collect();
     let bad = xs.iter().filter(|x| !x.is_finite()).count();
-    ensure!(bad == 0, "{}: {bad} particles have a non-finite position: the state a guard stopped a run on is kept for inspection, not to continue from", path.display());
+    ensure!(bad == 0, "{}: {bad} particles have a non-finite position, so the strips cannot be cut", path.display());
     let cuts = MpiDomain::balanced_cuts(xs.clone(), ranks);
     let (lo, hi) = MpiDomain::strip_of(&cuts, rank);
     let keep: Vec<bool> = xs.into_iter().map(|x| x >= lo && x < hi).collect();

@@ -238,6 +238,20 @@ fn a_run_that_blows_up_stops_with_the_cause_and_a_final_snapshot() {
     let f = hdf5::File::open(snap).unwrap();
     assert_eq!(f.attr("step").unwrap().read_scalar::<u64>().unwrap(), step);
     assert!(step > 100, "stopped at step {step}");
+    // No run continues from that state: named, it is refused; `latest` passes over it to the
+    // snapshot before.
+    let again = |restart: &str, max_steps: &str| {
+        let args = ["run", case.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--restart", restart, "--set", max_steps];
+        mpirun(2, &[&args[..], &sets].concat())
+    };
+    let named = again(snap, "run.max_steps=1000000");
+    let err = String::from_utf8_lossy(&named.stderr);
+    assert!(!named.status.success() && err.contains("a guard stopped the run in this state"), "{err}");
+    let latest = again("latest", &format!("run.max_steps={}", step - 1));
+    let err = String::from_utf8_lossy(&latest.stderr);
+    assert!(latest.status.success() && err.contains("a guard stopped the run in this state"), "{err}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["restarted_from"].as_str().unwrap().ends_with("snap_000000.h5"), "{summary}");
 }
 
 /// A fixed time step above the stability limits is rejected, naming the limit.
