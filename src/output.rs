@@ -62,8 +62,10 @@ impl SnapshotWriter {
         self.write_snapshot(comm, p, solver, next_output, true)
     }
 
+    /// A guard's snapshot is `snap_NNNNNN_guard.h5`, so that a run continued from an earlier
+    /// file, which numbers its snapshots from there, does not write over it.
     fn write_snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64, stopped_by_guard: bool) -> Result<PathBuf> {
-        let name = format!("snap_{:06}.h5", self.written.len());
+        let name = format!("snap_{:06}{}.h5", self.written.len(), if stopped_by_guard { "_guard" } else { "" });
         self.written.push((name.clone(), solver.step, solver.time));
         let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm), stopped_by_guard };
         let path = self.write(comm, p, &name, &state)?;

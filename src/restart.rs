@@ -7,7 +7,8 @@
 //! (every key outside `[run]` must agree), the fields the case needs, and a checksum of the data
 //! (the wrapping sum over particles of a hash of the particle's record, each 64-bit word mixed
 //! in with the splitmix64 finaliser, so every rank can add its block and the order of ranks does
-//! not matter). A rank reading a file keeps only its strip's particles and adds its part.
+//! not matter). A rank reading a file keeps only its strip's particles and adds its part. A
+//! guard's final snapshot (`RunState::stopped_by_guard`) is refused: it is kept for inspection.
 
 use crate::domain::MpiDomain;
 use crate::math::DIM;
@@ -63,6 +64,11 @@ fn mix(mut x: u64) -> u64 {
     x ^ (x >> 31)
 }
 
+/// `h` with `bytes` mixed in, one at a time.
+fn hash_bytes(h: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(h, |h, &b| mix(h ^ u64::from(b)))
+}
+
 /// Checksum contribution of records `width` words wide.
 pub fn checksum(records: &[f64], width: usize) -> u64 {
     records
@@ -75,19 +81,19 @@ pub fn checksum(records: &[f64], width: usize) -> u64 {
 /// particles with the fields of `empty` (the case's particles, none of them). Collective over
 /// `comm`: every rank reads the x coordinates and cuts the strips balanced for them, then keeps
 /// only its own strip's particles, reading one dataset at a time; the checksum is the sum of the
-/// ranks' parts. Whatever happens on a rank, the ranks then compare once, so they all accept or
-/// all reject the file.
+/// ranks' parts. Whatever happens on a rank, the ranks then make the same two reductions, so they
+/// all accept or all reject the file.
 pub fn read(path: &Path, case_text: &str, empty: &Particles, count: u64, comm: &SimpleCommunicator) -> Result<Restart> {
     let strip = read_strip(path, case_text, empty, count, comm.size() as usize, comm.rank() as usize);
     let mine = [u64::from(strip.is_err()), strip.as_ref().map_or(0, |s| s.checksum_part)];
     let mut sums = [0u64; 2];
     comm.all_reduce_into(&mine[..], &mut sums[..], SystemOperation::sum());
-    // The checksum each rank read from the file must be the same, or ranks that see different
+    // What each rank read of the file's record must be the same, or ranks that see different
     // files under one name could decide differently.
-    let same_record = same_on_every_rank(comm, strip.as_ref().map_or(0, |s| s.checksum));
+    let same_record = same_on_every_rank(comm, strip.as_ref().map_or(0, |s| s.record));
     let s = strip?;
     ensure!(sums[0] == 0, "{}: {} other rank(s) could not read it", path.display(), sums[0]);
-    ensure!(same_record, "{}: the ranks read different checksums in it: they do not all see the same file", path.display());
+    ensure!(same_record, "{}: the ranks read a different checksum or state in it: they do not all see the same file", path.display());
     let got = sums[1];
     ensure!(got == s.checksum, "{}: the data's checksum is {got:#018x} but the file records {:#018x}: the file is corrupted", path.display(), s.checksum);
     Ok(Restart { path: path.to_path_buf(), cuts: s.cuts, particles: s.particles, state: s.state })
@@ -110,6 +116,8 @@ struct Strip {
     checksum_part: u64,
     /// The checksum the file records.
     checksum: u64,
+    /// The recorded checksum and state text, hashed together: what the ranks compare.
+    record: u64,
 }
 
 /// The checks and the strip of rank `rank` of `ranks` (see `read`): the transient memory is one
@@ -132,7 +140,8 @@ fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks
     let version = attr_u64("format_version")?;
     ensure!(version == FORMAT_VERSION, "{}: format version {version}; this thermosph reads version {FORMAT_VERSION}", path.display());
     same_case(&attr_text("case")?, case_text).with_context(|| format!("{} was written by another case", path.display()))?;
-    let state: RunState = serde_json::from_str(&attr_text("state")?).with_context(|| format!("{}: the `state` attribute", path.display()))?;
+    let state_text = attr_text("state")?;
+    let state: RunState = serde_json::from_str(&state_text).with_context(|| format!("{}: the `state` attribute", path.display()))?;
     ensure!(!state.stopped_by_guard, "{}: a guard stopped the run in this state, after step {}: it is kept for inspection, not to continue from", path.display(), state.solver.step);
 
     let fields = empty.fields();
@@ -175,7 +184,7 @@ fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks
     let mut particles = empty.clone();
     particles.push_packed(&records, &fields);
     particles.n_owned = particles.len();
-    Ok(Strip { cuts, particles, state, checksum_part: self::checksum(&records, width), checksum })
+    Ok(Strip { cuts, particles, state, checksum_part: self::checksum(&records, width), checksum, record: hash_bytes(checksum, state_text.as_bytes()) })
 }
 
 /// The restart files in `dir` (snapshots and checkpoints), newest step first.
@@ -200,7 +209,7 @@ pub fn latest(dir: &Path, case_text: &str, empty: &Particles, count: u64, comm: 
     // Every rank must see the same files, in the same order, or they would read different ones.
     let found = candidates(dir);
     let print = found.as_ref().map_or(u64::MAX, |list| {
-        list.iter().fold(0, |h, (step, path)| path.as_os_str().as_encoded_bytes().iter().fold(mix(h ^ step), |h, &b| mix(h ^ u64::from(b))))
+        list.iter().fold(0, |h, (step, path)| hash_bytes(mix(h ^ step), path.as_os_str().as_encoded_bytes()))
     });
     let same = same_on_every_rank(comm, print);
     let found = found?;

@@ -252,6 +252,9 @@ fn a_run_that_blows_up_stops_with_the_cause_and_a_final_snapshot() {
     assert!(latest.status.success() && err.contains("a guard stopped the run in this state"), "{err}");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert!(summary["restarted_from"].as_str().unwrap().ends_with("snap_000000.h5"), "{summary}");
+    // The continued run wrote its own snapshots beside the guard's, which is still there.
+    let f = hdf5::File::open(snap).unwrap();
+    assert_eq!(f.attr("step").unwrap().read_scalar::<u64>().unwrap(), step, "{snap} was written over");
 }
 
 /// A fixed time step above the stability limits is rejected, naming the limit.

@@ -114,7 +114,7 @@ fn bad_restart_files_are_rejected_and_latest_skips_them() {
     }
     overwrite(&c400, "temperature", false, 0.123);
 
-    // A non-finite position (a state a guard stopped on) is named as such.
+    // A non-finite position, for which no strips can be cut, is named as such.
     let stopped = dir.join("stopped.h5");
     std::fs::copy(&c200, &stopped).unwrap();
     overwrite(&stopped, "position", false, f64::NAN);
