@@ -42,6 +42,13 @@ pub trait Domain {
     fn rebalance(&mut self, p: &mut Particles) -> bool;
 }
 
+/// The records of particles `idx` with `fields`, to send.
+fn records(p: &Particles, idx: &[usize], fields: &[Field]) -> Vec<f64> {
+    let mut buf = Vec::new();
+    p.pack_records(idx, fields, &mut buf);
+    buf
+}
+
 /// Where each rank's block starts in a buffer of blocks of `counts` words, in rank order.
 fn displacements(counts: &[i32]) -> Vec<i32> {
     counts
@@ -231,8 +238,7 @@ impl Domain for MpiDomain {
         p.drop_halo();
         let fields = p.fields();
         // Migration.
-        let mut out = [Vec::new(), Vec::new()];
-        let mut leaving = Vec::new();
+        let mut leaving = [Vec::new(), Vec::new()];
         for i in 0..p.n_owned {
             let x = p.pos[i].x;
             let side = if x < self.lo {
@@ -250,14 +256,14 @@ impl Domain for MpiDomain {
                 "particle {} at x = {x} left the domain",
                 p.gid[i]
             );
-            p.pack(i, &fields, &mut out[side]);
-            leaving.push(i);
+            leaving[side].push(i);
         }
         if self.size > 1 {
+            let out = leaving.each_ref().map(|idx| records(p, idx, &fields));
             // Most steps no particle leaves, and the columns stay as they are.
-            if !leaving.is_empty() {
+            if leaving.iter().any(|l| !l.is_empty()) {
                 let mut keep = vec![true; p.n_owned];
-                leaving.iter().for_each(|&i| keep[i] = false);
+                leaving.iter().flatten().for_each(|&i| keep[i] = false);
                 p.retain_owned(&keep);
             }
             let stayed = p.len();
@@ -280,18 +286,16 @@ impl Domain for MpiDomain {
         if self.size == 1 {
             return Ok(());
         }
-        let mut out = [Vec::new(), Vec::new()];
         for i in 0..p.n_owned {
             let x = p.pos[i].x;
             if x < self.lo + self.width && self.rank > 0 {
                 self.send[0].push(i);
-                p.pack(i, halo, &mut out[0]);
             }
             if x >= self.hi - self.width && self.rank + 1 < self.size {
                 self.send[1].push(i);
-                p.pack(i, halo, &mut out[1]);
             }
         }
+        let out = self.send.each_ref().map(|idx| records(p, idx, halo));
         self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_HALO);
         let w = p.width(halo);
@@ -307,12 +311,7 @@ impl Domain for MpiDomain {
         if self.size == 1 {
             return;
         }
-        let mut out = [Vec::new(), Vec::new()];
-        for side in 0..2 {
-            for &i in &self.send[side] {
-                p.pack(i, fields, &mut out[side]);
-            }
-        }
+        let out = self.send.each_ref().map(|idx| records(p, idx, fields));
         self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_REFRESH);
         for side in 0..2 {
@@ -380,16 +379,17 @@ impl Domain for MpiDomain {
             return false;
         }
         let fields = p.fields();
-        let mut per = vec![Vec::new(); self.size];
+        let mut to = vec![Vec::new(); self.size];
         let mut keep = vec![false; p.n_owned];
         for i in 0..p.n_owned {
             let owner = cuts.partition_point(|&c| c <= p.pos[i].x);
             if owner == self.rank {
                 keep[i] = true;
             } else {
-                p.pack(i, &fields, &mut per[owner]);
+                to[owner].push(i);
             }
         }
+        let per = to.iter().map(|idx| records(p, idx, &fields)).collect();
         p.retain_owned(&keep);
         p.push_packed(&all_to_all_words(&self.comm, per), &fields);
         p.n_owned = p.len();

@@ -197,8 +197,8 @@ impl Redistribution {
         let column = p.column(f).expect("a field the writer lists");
         let w = column.width();
         let per_rank = self.to.iter().map(|owned| {
-            let mut buf = Vec::with_capacity(owned.len() * w);
-            owned.iter().for_each(|&i| column.pack(i, &mut buf));
+            let mut buf = vec![0.0; owned.len() * w];
+            column.write_records(owned, &mut buf, w, 0);
             buf
         });
         let recv = crate::domain::all_to_all_words(comm, per_rank.collect());

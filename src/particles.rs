@@ -75,18 +75,20 @@ impl Field {
 }
 
 /// One column of per-particle data, with the operations migration and halo exchange need.
-/// Everything is packed as f64 words; integers travel bit-exactly.
+/// Everything is packed as f64 words; integers travel bit-exactly. Packed particles are records
+/// of `stride` words, this column's `width()` words at `offset` in each; a column moves all the
+/// records at once, with no call per particle.
 pub trait Column {
     /// f64 words per particle.
     fn width(&self) -> usize;
-    /// Append particle `i` to `buf`.
-    fn pack(&self, i: usize, buf: &mut Vec<f64>);
-    /// Append a particle read from `src` (exactly `width()` words).
-    fn push_packed(&mut self, src: &[f64]);
-    /// Overwrite particle `i` from `src`.
-    fn set_packed(&mut self, i: usize, src: &[f64]);
-    /// Append a zero (a field a halo copy does not carry).
-    fn push_zero(&mut self);
+    /// Write particle `idx[k]` into record k of `records`.
+    fn write_records(&self, idx: &[usize], records: &mut [f64], stride: usize, offset: usize);
+    /// Append a particle read from each record of `records`.
+    fn extend_from_records(&mut self, records: &[f64], stride: usize, offset: usize);
+    /// Overwrite particles `first..` from the records, one each.
+    fn set_from_records(&mut self, first: usize, records: &[f64], stride: usize, offset: usize);
+    /// Append `n` zeros (a field a halo copy does not carry).
+    fn extend_zeros(&mut self, n: usize);
     /// Keep the particles whose `keep` entry is true, in order; entries past `keep` are dropped.
     fn retain_mask(&mut self, keep: &[bool]);
     /// Drop everything from index `n` on.
@@ -163,17 +165,21 @@ macro_rules! scalar_column {
             fn width(&self) -> usize {
                 1
             }
-            fn pack(&self, i: usize, buf: &mut Vec<f64>) {
-                buf.push($to(self[i]));
+            fn write_records(&self, idx: &[usize], records: &mut [f64], stride: usize, offset: usize) {
+                for (&i, rec) in idx.iter().zip(records.chunks_exact_mut(stride)) {
+                    rec[offset] = $to(self[i]);
+                }
             }
-            fn push_packed(&mut self, src: &[f64]) {
-                self.push($from(src[0]));
+            fn extend_from_records(&mut self, records: &[f64], stride: usize, offset: usize) {
+                self.extend(records.chunks_exact(stride).map(|rec| $from(rec[offset])));
             }
-            fn set_packed(&mut self, i: usize, src: &[f64]) {
-                self[i] = $from(src[0]);
+            fn set_from_records(&mut self, first: usize, records: &[f64], stride: usize, offset: usize) {
+                for (x, rec) in self[first..].iter_mut().zip(records.chunks_exact(stride)) {
+                    *x = $from(rec[offset]);
+                }
             }
-            fn push_zero(&mut self) {
-                self.push($from(0.0));
+            fn extend_zeros(&mut self, n: usize) {
+                self.resize(self.len() + n, $from(0.0));
             }
             fn retain_mask(&mut self, keep: &[bool]) {
                 retain_by(self, keep)
@@ -196,17 +202,21 @@ impl Column for Vec<Vector> {
     fn width(&self) -> usize {
         DIM
     }
-    fn pack(&self, i: usize, buf: &mut Vec<f64>) {
-        buf.extend_from_slice(self[i].as_slice());
+    fn write_records(&self, idx: &[usize], records: &mut [f64], stride: usize, offset: usize) {
+        for (&i, rec) in idx.iter().zip(records.chunks_exact_mut(stride)) {
+            rec[offset..offset + DIM].copy_from_slice(self[i].as_slice());
+        }
     }
-    fn push_packed(&mut self, src: &[f64]) {
-        self.push(Vector::from_column_slice(&src[..DIM]));
+    fn extend_from_records(&mut self, records: &[f64], stride: usize, offset: usize) {
+        self.extend(records.chunks_exact(stride).map(|rec| Vector::from_column_slice(&rec[offset..offset + DIM])));
     }
-    fn set_packed(&mut self, i: usize, src: &[f64]) {
-        self[i] = Vector::from_column_slice(&src[..DIM]);
+    fn set_from_records(&mut self, first: usize, records: &[f64], stride: usize, offset: usize) {
+        for (x, rec) in self[first..].iter_mut().zip(records.chunks_exact(stride)) {
+            *x = Vector::from_column_slice(&rec[offset..offset + DIM]);
+        }
     }
-    fn push_zero(&mut self) {
-        self.push(Vector::zeros());
+    fn extend_zeros(&mut self, n: usize) {
+        self.resize(self.len() + n, Vector::zeros());
     }
     fn retain_mask(&mut self, keep: &[bool]) {
         retain_by(self, keep)
@@ -341,45 +351,49 @@ impl Particles {
 
     /// Append particle `i`'s `fields` to `buf`.
     pub fn pack(&self, i: usize, fields: &[Field], buf: &mut Vec<f64>) {
-        for &f in fields {
-            if let Some(c) = self.column(f) {
-                c.pack(i, buf);
-            }
+        self.pack_records(&[i], fields, buf);
+    }
+
+    /// Append the records of particles `idx` with `fields` (in that order) to `buf`, one field
+    /// of every particle at a time.
+    pub fn pack_records(&self, idx: &[usize], fields: &[Field], buf: &mut Vec<f64>) {
+        let stride = self.width(fields);
+        let start = buf.len();
+        buf.resize(start + idx.len() * stride, 0.0);
+        let records = &mut buf[start..];
+        let mut offset = 0;
+        for c in fields.iter().filter_map(|&f| self.column(f)) {
+            c.write_records(idx, records, stride, offset);
+            offset += c.width();
         }
     }
 
-    /// Append particles packed with `fields` (as `pack` wrote them, in the order of
+    /// Append particles packed with `fields` (as `pack_records` wrote them, in the order of
     /// `fields()`); the other fields present start at zero.
     pub fn push_packed(&mut self, buf: &[f64], fields: &[Field]) {
-        let w = self.width(fields);
-        let all = self.fields();
-        debug_assert!(all.iter().filter(|f| fields.contains(f)).eq(fields.iter()), "fields out of order");
-        for rec in buf.chunks_exact(w) {
-            let mut o = 0;
-            for &f in &all {
-                let c = self.column_mut(f).expect("field listed by fields()");
-                if fields.contains(&f) {
-                    let cw = c.width();
-                    c.push_packed(&rec[o..o + cw]);
-                    o += cw;
-                } else {
-                    c.push_zero();
-                }
+        let stride = self.width(fields);
+        debug_assert!(self.fields().iter().filter(|f| fields.contains(f)).eq(fields.iter()), "fields out of order");
+        let n = buf.len() / stride;
+        let mut offset = 0;
+        for f in self.fields() {
+            let c = self.column_mut(f).expect("field listed by fields()");
+            if fields.contains(&f) {
+                c.extend_from_records(buf, stride, offset);
+                offset += c.width();
+            } else {
+                c.extend_zeros(n);
             }
         }
     }
 
-    /// Overwrite `fields` of particles `first..` from `buf`.
+    /// Overwrite `fields` of particles `first..` from records packed with them.
     pub fn set_packed(&mut self, first: usize, fields: &[Field], buf: &[f64]) {
-        let w = self.width(fields);
-        for (k, rec) in buf.chunks_exact(w).enumerate() {
-            let mut o = 0;
-            for &f in fields {
-                if let Some(c) = self.column_mut(f) {
-                    let cw = c.width();
-                    c.set_packed(first + k, &rec[o..o + cw]);
-                    o += cw;
-                }
+        let stride = self.width(fields);
+        let mut offset = 0;
+        for &f in fields {
+            if let Some(c) = self.column_mut(f) {
+                c.set_from_records(first, buf, stride, offset);
+                offset += c.width();
             }
         }
     }

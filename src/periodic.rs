@@ -38,18 +38,20 @@ impl<D: Domain> PeriodicY<D> {
         self.src.clear();
         let Some(h) = self.period else { return };
         let y_offset = p.width(&[Field::Gid, Field::Kind]) + 1;
-        let mut buf = Vec::new();
-        let held = p.len();
-        for i in 0..held {
+        let mut shifts = Vec::new();
+        for i in 0..p.len() {
             let y = p.pos[i].y;
             for shift in [h, -h] {
                 if (shift > 0.0 && y < self.width) || (shift < 0.0 && y >= h - self.width) {
-                    let start = buf.len();
-                    p.pack(i, fields, &mut buf);
-                    buf[start + y_offset] += shift;
                     self.src.push(i);
+                    shifts.push(shift);
                 }
             }
+        }
+        let mut buf = Vec::new();
+        p.pack_records(&self.src, fields, &mut buf);
+        for (record, shift) in buf.chunks_exact_mut(p.width(fields)).zip(shifts) {
+            record[y_offset] += shift;
         }
         p.push_packed(&buf, fields);
     }
@@ -74,9 +76,7 @@ impl<D: Domain> Domain for PeriodicY<D> {
         }
         let first = p.len() - self.src.len();
         let mut buf = Vec::new();
-        for &i in &self.src {
-            p.pack(i, fields, &mut buf);
-        }
+        p.pack_records(&self.src, fields, &mut buf);
         p.set_packed(first, fields, &buf);
     }
     fn min(&self, x: f64) -> f64 {
