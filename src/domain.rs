@@ -315,6 +315,7 @@ impl Domain for MpiDomain {
         self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_REFRESH);
         for side in 0..2 {
+            debug_assert_eq!(got[side].len(), self.recv[side].1 * p.width(fields), "a refresh of as many halo copies as the exchange made");
             p.set_packed(self.recv[side].0, fields, &got[side]);
         }
     }

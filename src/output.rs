@@ -118,11 +118,13 @@ impl SnapshotWriter {
     fn checksum(&self, p: &Particles) -> u64 {
         let fields: Vec<Field> = self.fields.iter().map(|(f, _)| *f).collect();
         let width: usize = self.fields.iter().map(|(_, w)| w).sum();
-        let mut records = Vec::new();
+        let (mut idx, mut records) = (Vec::new(), Vec::new());
         let mut sum = 0u64;
         for first in (0..p.n_owned).step_by(1024) {
+            idx.clear();
+            idx.extend(first..p.n_owned.min(first + 1024));
             records.clear();
-            (first..p.n_owned.min(first + 1024)).for_each(|i| p.pack(i, &fields, &mut records));
+            p.pack_records(&idx, &fields, &mut records);
             sum = sum.wrapping_add(restart::checksum(&records, width));
         }
         sum

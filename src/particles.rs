@@ -81,11 +81,12 @@ impl Field {
 pub trait Column {
     /// f64 words per particle.
     fn width(&self) -> usize;
-    /// Write particle `idx[k]` into record k of `records`.
+    /// Write particle `idx[k]` into record k of `records`, which holds at least `idx.len()`.
     fn write_records(&self, idx: &[usize], records: &mut [f64], stride: usize, offset: usize);
-    /// Append a particle read from each record of `records`.
+    /// Append a particle read from each whole record of `records`.
     fn extend_from_records(&mut self, records: &[f64], stride: usize, offset: usize);
-    /// Overwrite particles `first..` from the records, one each.
+    /// Overwrite particles `first..` from the whole records, one each, as far as the column
+    /// goes.
     fn set_from_records(&mut self, first: usize, records: &[f64], stride: usize, offset: usize);
     /// Append `n` zeros (a field a halo copy does not carry).
     fn extend_zeros(&mut self, n: usize);
