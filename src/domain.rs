@@ -42,13 +42,6 @@ pub trait Domain {
     fn rebalance(&mut self, p: &mut Particles) -> bool;
 }
 
-/// The records of particles `idx` with `fields`, to send.
-fn records(p: &Particles, idx: &[usize], fields: &[Field]) -> Vec<f64> {
-    let mut buf = Vec::new();
-    p.pack_records(idx, fields, &mut buf);
-    buf
-}
-
 /// Where each rank's block starts in a buffer of blocks of `counts` words, in rank order.
 fn displacements(counts: &[i32]) -> Vec<i32> {
     counts
@@ -170,16 +163,15 @@ impl MpiDomain {
     /// equal counts, placed midway between neighbouring distinct values.
     pub fn balanced_cuts(mut xs: Vec<f64>, ranks: usize) -> Vec<f64> {
         xs.sort_by(f64::total_cmp);
-        let s = xs;
         (1..ranks)
             .map(|r| {
-                let k = (r * s.len() / ranks).clamp(1, s.len() - 1);
+                let k = (r * xs.len() / ranks).clamp(1, xs.len() - 1);
                 // Move to a gap between distinct values so a lattice column is not split.
                 let mut m = k;
-                while m < s.len() - 1 && s[m] == s[m - 1] {
+                while m < xs.len() - 1 && xs[m] == xs[m - 1] {
                     m += 1;
                 }
-                0.5 * (s[m - 1] + s[m])
+                0.5 * (xs[m - 1] + xs[m])
             })
             .collect()
     }
@@ -259,7 +251,7 @@ impl Domain for MpiDomain {
             leaving[side].push(i);
         }
         if self.size > 1 {
-            let out = leaving.each_ref().map(|idx| records(p, idx, &fields));
+            let out = leaving.each_ref().map(|idx| p.records(idx, &fields));
             // Most steps no particle leaves, and the columns stay as they are.
             if leaving.iter().any(|l| !l.is_empty()) {
                 let mut keep = vec![true; p.n_owned];
@@ -295,7 +287,7 @@ impl Domain for MpiDomain {
                 self.send[1].push(i);
             }
         }
-        let out = self.send.each_ref().map(|idx| records(p, idx, halo));
+        let out = self.send.each_ref().map(|idx| p.records(idx, halo));
         self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_HALO);
         let w = p.width(halo);
@@ -311,7 +303,7 @@ impl Domain for MpiDomain {
         if self.size == 1 {
             return;
         }
-        let out = self.send.each_ref().map(|idx| records(p, idx, fields));
+        let out = self.send.each_ref().map(|idx| p.records(idx, fields));
         self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_REFRESH);
         for side in 0..2 {
@@ -390,7 +382,7 @@ impl Domain for MpiDomain {
                 to[owner].push(i);
             }
         }
-        let per = to.iter().map(|idx| records(p, idx, &fields)).collect();
+        let per = to.iter().map(|idx| p.records(idx, &fields)).collect();
         p.retain_owned(&keep);
         p.push_packed(&all_to_all_words(&self.comm, per), &fields);
         p.n_owned = p.len();

@@ -160,64 +160,75 @@ impl Cycles {
     }
 }
 
-macro_rules! scalar_column {
-    ($t:ty, $to:expr, $from:expr) => {
-        impl Column for Vec<$t> {
-            fn width(&self) -> usize {
-                1
-            }
-            fn write_records(&self, idx: &[usize], records: &mut [f64], stride: usize, offset: usize) {
-                for (&i, rec) in idx.iter().zip(records.chunks_exact_mut(stride)) {
-                    rec[offset] = $to(self[i]);
-                }
-            }
-            fn extend_from_records(&mut self, records: &[f64], stride: usize, offset: usize) {
-                self.extend(records.chunks_exact(stride).map(|rec| $from(rec[offset])));
-            }
-            fn set_from_records(&mut self, first: usize, records: &[f64], stride: usize, offset: usize) {
-                for (x, rec) in self[first..].iter_mut().zip(records.chunks_exact(stride)) {
-                    *x = $from(rec[offset]);
-                }
-            }
-            fn extend_zeros(&mut self, n: usize) {
-                self.resize(self.len() + n, $from(0.0));
-            }
-            fn retain_mask(&mut self, keep: &[bool]) {
-                retain_by(self, keep)
-            }
-            fn truncate(&mut self, n: usize) {
-                Vec::truncate(self, n)
-            }
-            fn permute(&mut self, cycles: &Cycles) {
-                cycles.apply(self)
-            }
-        }
-    };
+/// A per-particle value as f64 words: integers bit for bit, a vector component by component.
+pub trait Word: Copy {
+    /// Words per value (at most `DIM`).
+    const WIDTH: usize;
+    /// The value's words into `out` (`WIDTH` of them).
+    fn write(self, out: &mut [f64]);
+    /// The value of the words `src` (`WIDTH` of them).
+    fn read(src: &[f64]) -> Self;
 }
 
-scalar_column!(f64, |x: f64| x, |x: f64| x);
-scalar_column!(u64, |x: u64| f64::from_bits(x), |x: f64| x.to_bits());
-scalar_column!(u8, |x: u8| x as f64, |x: f64| x as u8);
+impl Word for f64 {
+    const WIDTH: usize = 1;
+    fn write(self, out: &mut [f64]) {
+        out[0] = self;
+    }
+    fn read(src: &[f64]) -> Self {
+        src[0]
+    }
+}
 
-impl Column for Vec<Vector> {
+impl Word for u64 {
+    const WIDTH: usize = 1;
+    fn write(self, out: &mut [f64]) {
+        out[0] = f64::from_bits(self);
+    }
+    fn read(src: &[f64]) -> Self {
+        src[0].to_bits()
+    }
+}
+
+impl Word for u8 {
+    const WIDTH: usize = 1;
+    fn write(self, out: &mut [f64]) {
+        out[0] = self as f64;
+    }
+    fn read(src: &[f64]) -> Self {
+        src[0] as u8
+    }
+}
+
+impl Word for Vector {
+    const WIDTH: usize = DIM;
+    fn write(self, out: &mut [f64]) {
+        out[..DIM].copy_from_slice(self.as_slice());
+    }
+    fn read(src: &[f64]) -> Self {
+        Vector::from_column_slice(&src[..DIM])
+    }
+}
+
+impl<T: Word> Column for Vec<T> {
     fn width(&self) -> usize {
-        DIM
+        T::WIDTH
     }
     fn write_records(&self, idx: &[usize], records: &mut [f64], stride: usize, offset: usize) {
         for (&i, rec) in idx.iter().zip(records.chunks_exact_mut(stride)) {
-            rec[offset..offset + DIM].copy_from_slice(self[i].as_slice());
+            self[i].write(&mut rec[offset..]);
         }
     }
     fn extend_from_records(&mut self, records: &[f64], stride: usize, offset: usize) {
-        self.extend(records.chunks_exact(stride).map(|rec| Vector::from_column_slice(&rec[offset..offset + DIM])));
+        self.extend(records.chunks_exact(stride).map(|rec| T::read(&rec[offset..])));
     }
     fn set_from_records(&mut self, first: usize, records: &[f64], stride: usize, offset: usize) {
         for (x, rec) in self[first..].iter_mut().zip(records.chunks_exact(stride)) {
-            *x = Vector::from_column_slice(&rec[offset..offset + DIM]);
+            *x = T::read(&rec[offset..]);
         }
     }
     fn extend_zeros(&mut self, n: usize) {
-        self.resize(self.len() + n, Vector::zeros());
+        self.resize(self.len() + n, T::read(&[0.0; DIM][..T::WIDTH]));
     }
     fn retain_mask(&mut self, keep: &[bool]) {
         retain_by(self, keep)
@@ -353,6 +364,14 @@ impl Particles {
     /// Append particle `i`'s `fields` to `buf`.
     pub fn pack(&self, i: usize, fields: &[Field], buf: &mut Vec<f64>) {
         self.pack_records(&[i], fields, buf);
+    }
+
+    /// The records of particles `idx` with `fields`, in a buffer of their own (see
+    /// `pack_records`).
+    pub fn records(&self, idx: &[usize], fields: &[Field]) -> Vec<f64> {
+        let mut buf = Vec::new();
+        self.pack_records(idx, fields, &mut buf);
+        buf
     }
 
     /// Append the records of particles `idx` with `fields` (in that order) to `buf`, one field

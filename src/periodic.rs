@@ -48,8 +48,7 @@ impl<D: Domain> PeriodicY<D> {
                 }
             }
         }
-        let mut buf = Vec::new();
-        p.pack_records(&self.src, fields, &mut buf);
+        let mut buf = p.records(&self.src, fields);
         for (record, shift) in buf.chunks_exact_mut(p.width(fields)).zip(shifts) {
             record[y_offset] += shift;
         }
@@ -75,9 +74,7 @@ impl<D: Domain> Domain for PeriodicY<D> {
             return;
         }
         let first = p.len() - self.src.len();
-        let mut buf = Vec::new();
-        p.pack_records(&self.src, fields, &mut buf);
-        p.set_packed(first, fields, &buf);
+        p.set_packed(first, fields, &p.records(&self.src, fields));
     }
     fn min(&self, x: f64) -> f64 {
         self.inner.min(x)
