@@ -13,7 +13,6 @@
 use crate::kernel::Kernel;
 use crate::math::{Vector, DIM};
 use crate::particles::{Kind, FLUID};
-use crate::physics::{eta2, laplacian_factor};
 use crate::simd::{self, Filter};
 
 /// The pairs, one row per particle in the global order, and the full neighbour lists of the
@@ -39,11 +38,9 @@ pub struct Neighbours {
     sorted_coords: [Vec<f64>; DIM],
 }
 
-/// Rows of pair entries in compressed-row form, with the kernel value W(r_ij),
-/// F_ij = (dW/dr)/r_ij (grad_i W_ij = F_ij r_ij) and the Laplacian factor
-/// F_ij |r_ij|^2/(|r_ij|^2 + eta^2) of the second-derivative sums (`physics::laplacian_factor`)
-/// of every pair, computed once per step since positions are fixed between drifts, in one
-/// vectorised pass rather than a division in each pair term. `list` and `w` are longer than
+/// Rows of pair entries in compressed-row form, with the kernel value W(r_ij) and
+/// F_ij = (dW/dr)/r_ij (grad_i W_ij = F_ij r_ij) of every pair, computed once per step since
+/// positions are fixed between drifts, in one vectorised pass. `list` and `w` are longer than
 /// the entries (`start` marks where they end).
 #[derive(Debug, Clone, Default)]
 struct Rows {
@@ -51,7 +48,6 @@ struct Rows {
     list: Vec<u32>,
     w: Vec<f64>,
     f: Vec<f64>,
-    lap: Vec<f64>,
 }
 
 impl Rows {
@@ -86,18 +82,14 @@ impl Rows {
         self.start.push(u32::try_from(len).expect("fewer than 2^32 pairs on a rank"));
     }
 
-    /// Kernel values and Laplacian factors of every entry from its squared distance, in one
-    /// pass without branches, which the compiler vectorises.
+    /// Kernel values of every entry from its squared distance, in one pass without branches,
+    /// which the compiler vectorises.
     #[inline(always)]
     fn finish<K: Kernel>(&mut self, kernel: &K) {
         let len = self.len();
-        let e2 = eta2(kernel.h());
         self.f.resize(len, 0.0);
-        self.lap.resize(len, 0.0);
-        for ((w, f), lap) in self.w[..len].iter_mut().zip(self.f.iter_mut()).zip(self.lap.iter_mut()) {
-            let d2 = *w;
-            (*w, *f) = kernel.w_and_f(d2.sqrt());
-            *lap = laplacian_factor(d2, *f, e2);
+        for (w, f) in self.w[..len].iter_mut().zip(self.f.iter_mut()) {
+            (*w, *f) = kernel.w_and_f(w.sqrt());
         }
     }
 
@@ -110,8 +102,8 @@ impl Rows {
     #[inline(always)]
     fn row(&self, row: usize) -> impl Iterator<Item = Pair> + '_ {
         let r = self.span(row);
-        let entries = self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r.clone()]).zip(&self.lap[r]);
-        entries.map(|(((&j, &w), &f), &lap)| Pair { j: j as usize, w, f, lap })
+        let entries = self.list[r.clone()].iter().zip(&self.w[r.clone()]).zip(&self.f[r]);
+        entries.map(|((&j, &w), &f)| Pair { j: j as usize, w, f })
     }
 }
 
@@ -124,8 +116,6 @@ pub struct Pair {
     pub w: f64,
     /// F_ij = (dW/dr)/r_ij, so that grad_i W_ij = F_ij r_ij (1/m^(d+2)).
     pub f: f64,
-    /// F_ij |r_ij|^2/(|r_ij|^2 + eta^2) (1/m^(d+2)), the pair factor of eqs. 12 and 14.
-    pub lap: f64,
 }
 
 impl Neighbours {

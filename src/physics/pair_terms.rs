@@ -13,6 +13,7 @@ use crate::math::Vector;
 use crate::neighbours::{Neighbours, Pair};
 use crate::particles::{Field, Kind, Particles, FLUID};
 use crate::physics::cleary1999_conduction::Conduction;
+use crate::physics::{eta2, laplacian_factor};
 use crate::physics::lind2012_shifting::Shifting;
 use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
 
@@ -48,9 +49,50 @@ pub struct PairScratch {
 struct PairInputs<'a> {
     gathered: &'a [Gathered],
     mirror_mask: &'a [u8],
+    interior: &'a [bool],
     kind: &'a [Kind],
     cond: Option<&'a [f64]>,
     n_owned: usize,
+    /// eta^2 of the second-derivative sums (m^2).
+    e2: f64,
+}
+
+/// The terms of a case, one bit each (`PairTerms::present`). A bit set is the const parameter
+/// of the pass over interior rows, compiled once for each set, so that a term the case does not
+/// call for costs no test in a pair, and one it calls for no test of whether it is there.
+const SHIFTING: u8 = 1;
+const PRESSURE: u8 = 2;
+const VISCOUS: u8 = 4;
+const ARTIFICIAL_VISCOSITY: u8 = 8;
+const CONDUCTION: u8 = 16;
+
+/// Pair (i, j)'s parts of the terms (`PairTerms::parts`).
+struct Parts {
+    /// i's part of each antisymmetric term and of shifting (conduction apart).
+    of_i: Sums,
+    /// j's part of shifting.
+    grad_c_j: Vector,
+    /// i's part of the artificial viscosity, for an approaching pair.
+    a_av: Option<Vector>,
+    /// The second-derivative sums' pair factor (`physics::laplacian_factor`) and 1/(n_i n_j).
+    lap: f64,
+    inv_nn: f64,
+}
+
+/// Call `$body` with `$t` the const of the term set `$terms` (one arm per set of the five bits).
+macro_rules! with_term_set {
+    ($terms:expr, $t:ident => $body:expr) => {
+        with_term_set!(@arms $terms, $t, $body; 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 26 27 28 29 30 31)
+    };
+    (@arms $terms:expr, $t:ident, $body:expr; $($n:literal)*) => {
+        match $terms {
+            $($n => {
+                const $t: u8 = $n;
+                $body
+            })*
+            _ => unreachable!("five term bits"),
+        }
+    };
 }
 
 /// A particle's sum of each term over its pairs (or one pair's part of them): grad C of
@@ -104,6 +146,20 @@ impl PairTerms {
         .into_iter()
         .filter_map(|(on, name)| on.then_some(name))
         .collect()
+    }
+
+    /// The terms present, as bits.
+    fn present(&self) -> u8 {
+        [
+            (self.shifting.is_some(), SHIFTING),
+            (self.pressure.is_some(), PRESSURE),
+            (self.viscous.is_some(), VISCOUS),
+            (self.artificial_viscosity.is_some(), ARTIFICIAL_VISCOSITY),
+            (self.conduction.is_some(), CONDUCTION),
+        ]
+        .into_iter()
+        .filter_map(|(on, bit)| on.then_some(bit))
+        .fold(0, |set, bit| set | bit)
     }
 
     /// Fields of neighbours the terms read.
@@ -182,18 +238,8 @@ impl PairTerms {
         // need zeros.
         sums.resize(p.n_owned, Sums::default());
         let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
-        let view = PairInputs { gathered, mirror_mask, kind, cond: conductivity.as_deref(), n_owned: *n_owned };
-        for (row, &i) in nb.order().iter().enumerate() {
-            let i = i as usize;
-            // Most rows are interior: an owned fluid particle with owned fluid partners, none
-            // near a mirrored wall. Their pass has no test of either end.
-            let row_interior = interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & interior[j as usize]);
-            if row_interior {
-                self.row::<K, true>(kernel, i, nb.row(row), &view, sums, wall_heat);
-            } else {
-                self.row::<K, false>(kernel, i, nb.row(row), &view, sums, wall_heat);
-            }
-        }
+        let view = PairInputs { gathered, mirror_mask, interior, kind, cond: conductivity.as_deref(), n_owned: *n_owned, e2: eta2(kernel.h()) };
+        self.sum_rows(kernel, nb, &view, sums, wall_heat);
         let kind = view.kind;
         for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
             let s = std::mem::take(&mut sums[i]);
@@ -217,62 +263,152 @@ impl PairTerms {
         }
     }
 
-    /// Add the terms of particle i's row `pairs` to i's sums (if i is an owned fluid
-    /// particle) and to each partner's (if it is one). `INTERIOR`: i and every partner are
-    /// owned fluid particles away from mirrored walls, so neither end needs a test.
+    /// Add every row's terms to the sums, row after row in the global order.
     #[inline(always)]
-    fn row<K: Kernel, const INTERIOR: bool>(&self, kernel: &K, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
-        let second_derivatives = self.viscous.is_some() || self.conduction.is_some();
-        let is_target = |i: usize| INTERIOR || (i < v.n_owned && v.kind[i] == FLUID);
+    fn sum_rows<K: Kernel>(&self, kernel: &K, nb: &Neighbours, view: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
+        let (rows, terms) = (nb.order().len(), self.present());
+        let mut row = 0;
+        while row < rows {
+            // The run of interior rows from `row` on, in the pass compiled for the terms
+            // present; then the row that ended it, in the pass that tests both ends.
+            row = with_term_set!(terms, T => self.interior_rows::<T>(nb, row, view, sums));
+            if row < rows {
+                self.row(kernel, terms, nb.order()[row] as usize, nb.row(row), view, sums, wall_heat);
+                row += 1;
+            }
+        }
+    }
+
+    /// Pair (i, j)'s parts of the terms for which `on` is true, from i's and j's records and
+    /// the pair's kernel values.
+    #[inline(always)]
+    fn parts(&self, on: impl Fn(u8) -> bool, me: &Gathered, other: &Gathered, w: f64, f: f64, e2: f64) -> Parts {
+        let r = me.x - other.x;
+        // |r_ij|^2 is formed as the neighbour search formed it, so it is the same number.
+        let (lap, inv_nn) = if on(VISCOUS | CONDUCTION) { (laplacian_factor(r.norm_squared(), f, e2), me.inv_n * other.inv_n) } else { (0.0, 0.0) };
+        let mut of_i = Sums::default();
+        let mut grad_c_j = Vector::zeros();
+        if on(SHIFTING) {
+            let s = self.shifting.expect("shifting is on");
+            let weight = s.weight(w, f);
+            of_i.grad_c = Shifting::pair(r, weight, other.inv_n);
+            grad_c_j = Shifting::pair(-r, weight, me.inv_n);
+        }
+        if on(PRESSURE) {
+            of_i.a_p = PressureForce::pair(r, f, me.q, other.q);
+        }
+        if on(VISCOUS) {
+            of_i.a_v = self.viscous.expect("viscosity is on").pair(lap, inv_nn, me.v - other.v);
+        }
+        let a_av = if on(ARTIFICIAL_VISCOSITY) {
+            self.artificial_viscosity.expect("artificial viscosity is on").pair(r, r.norm_squared(), f, me.n, other.n, me.v - other.v)
+        } else {
+            None
+        };
+        Parts { of_i, grad_c_j, a_av, lap, inv_nn }
+    }
+
+    /// Add the terms of the interior rows from `first` on, up to the first row that is not
+    /// one, to the sums of their particles and partners; return that row (or the row count).
+    /// An interior row is an owned fluid particle's with owned fluid partners, none near a
+    /// mirrored wall: most rows are, and their pass has no test of either end. `TERMS`: the
+    /// terms present (`present`).
+    fn interior_rows<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
+        // SAFETY: `isa()` takes only a set the CPU has.
+        #[cfg(target_arch = "x86_64")]
+        match crate::simd::isa() {
+            crate::simd::Isa::Avx512 => return unsafe { self.interior_rows_avx512::<TERMS>(nb, first, v, sums) },
+            crate::simd::Isa::Avx2 => return unsafe { self.interior_rows_avx2::<TERMS>(nb, first, v, sums) },
+            crate::simd::Isa::Scalar => {}
+        }
+        self.interior_rows_with::<TERMS>(nb, first, v, sums)
+    }
+
+    /// `interior_rows_with` compiled for AVX-512, as `evaluate_avx512`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F and VL and POPCNT.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512vl,popcnt")]
+    unsafe fn interior_rows_avx512<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
+        self.interior_rows_with::<TERMS>(nb, first, v, sums)
+    }
+
+    /// `interior_rows_with` compiled for AVX2, as `evaluate_avx2`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and POPCNT.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,popcnt")]
+    unsafe fn interior_rows_avx2<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
+        self.interior_rows_with::<TERMS>(nb, first, v, sums)
+    }
+
+    /// The pass of `interior_rows` itself.
+    #[inline(always)]
+    fn interior_rows_with<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
+        let on = |bits: u8| TERMS & bits != 0;
+        let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
+        for (row, &i) in nb.order().iter().enumerate().skip(first) {
+            let i = i as usize;
+            if !(v.interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize])) {
+                return row;
+            }
+            let me = &v.gathered[i];
+            // i's sums so far (from the rows before) in registers while its row adds to them in
+            // order; no other pair of the row touches them.
+            let mut mine = sums[i];
+            for Pair { j, w, f } in nb.row(row) {
+                // SAFETY: an interior row's partners are owned (`interior`), so j is below
+                // `n_owned`, the length of `sums`, and of `gathered` (every particle's).
+                debug_assert!(j < sums.len() && sums.len() <= v.gathered.len());
+                let (other, to_j) = unsafe { (v.gathered.get_unchecked(j), sums.get_unchecked_mut(j)) };
+                let parts = self.parts(on, me, other, w, f, v.e2);
+                mine.add(&parts.of_i, parts.a_av);
+                to_j.add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
+                if let Some(c) = conduction {
+                    // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
+                    let heat = Conduction::pair(c.k_ij(v.cond, i, j), me.t - other.t, parts.lap, parts.inv_nn);
+                    mine.heat += heat;
+                    to_j.heat -= heat;
+                }
+            }
+            sums[i] = mine;
+        }
+        nb.order().len()
+    }
+
+    /// Add the terms `terms` (`present`) of particle i's row `pairs` to i's sums (if i is an
+    /// owned fluid particle) and to each partner's (if it is one), with the wall heat and the
+    /// mirror pairs of conduction.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn row<K: Kernel>(&self, kernel: &K, terms: u8, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
+        let on = |bits: u8| terms & bits != 0;
+        let is_target = |i: usize| i < v.n_owned && v.kind[i] == FLUID;
         let i_target = is_target(i);
         let me = &v.gathered[i];
-        // i's sums so far (from the rows before) in registers while its row adds to them in
-        // order; no other pair of the row touches them.
         let mut mine = if i_target { sums[i] } else { Sums::default() };
-        for Pair { j, w, f, lap } in pairs {
+        for Pair { j, w, f } in pairs {
             let j_target = is_target(j);
             if !i_target && !j_target {
                 continue;
             }
             let other = &v.gathered[j];
-            let r = me.x - other.x;
-            let inv_nn = if second_derivatives { me.inv_n * other.inv_n } else { 0.0 };
-            // i's part of each antisymmetric term; j's part of shifting.
-            let mut part = Sums::default();
-            let mut grad_c_j = Vector::zeros();
-            if let Some(s) = &self.shifting {
-                let weight = s.weight(w, f);
-                part.grad_c = Shifting::pair(r, weight, other.inv_n);
-                grad_c_j = Shifting::pair(-r, weight, me.inv_n);
-            }
-            if self.pressure.is_some() {
-                part.a_p = PressureForce::pair(r, f, me.q, other.q);
-            }
-            if let Some(visc) = &self.viscous {
-                part.a_v = visc.pair(lap, inv_nn, me.v - other.v);
-            }
-            let a_av = self.artificial_viscosity.as_ref().and_then(|av| av.pair(r, r.norm_squared(), f, me.n, other.n, me.v - other.v));
+            let parts = self.parts(on, me, other, w, f, v.e2);
             if i_target {
-                mine.add(&part, a_av);
+                mine.add(&parts.of_i, parts.a_av);
             }
             if j_target {
-                part.grad_c = grad_c_j;
-                sums[j].add_as_partner(&part, a_av);
+                sums[j].add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
             }
             if let Some(c) = &self.conduction {
                 let (k_ij, t_ij) = (c.k_ij(v.cond, i, j), me.t - other.t);
-                if INTERIOR {
-                    // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
-                    let heat = Conduction::pair(k_ij, t_ij, lap, inv_nn);
-                    mine.heat += heat;
-                    sums[j].heat -= heat;
-                } else {
-                    if i_target {
-                        c.add_pair(kernel, &mut mine.heat, wall_heat, v.kind[j], v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, lap, inv_nn);
-                    }
-                    if j_target {
-                        c.add_pair(kernel, &mut sums[j].heat, wall_heat, v.kind[i], v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, lap, inv_nn);
-                    }
+                if i_target {
+                    c.add_pair(kernel, &mut mine.heat, wall_heat, v.kind[j], v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, parts.lap, parts.inv_nn);
+                }
+                if j_target {
+                    c.add_pair(kernel, &mut sums[j].heat, wall_heat, v.kind[i], v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, parts.lap, parts.inv_nn);
                 }
             }
         }
@@ -320,4 +456,127 @@ struct Gathered {
     q: f64,
     /// Temperature (K); zero without heat.
     t: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::SerialDomain;
+    use crate::kernel::WendlandC2;
+    use crate::solver::Solver;
+
+    /// Every term on: shifting, pressure, viscosity, artificial viscosity and conduction with a
+    /// conductivity field, isothermal walls left and right, mirrored adiabatic walls below and
+    /// above.
+    const EVERY_TERM: &str = r#"
+        [geometry]
+        width = 1.0
+        height = 1.0
+        [resolution]
+        nx = 20
+        kernel = "wendland_c2"
+        [fluid]
+        density = 1.0
+        viscosity = 0.01
+        conductivity = 0.01
+        heat_capacity = 1.0
+        expansion = 1.0
+        [[regions]]
+        x = [0.5, 2.0]
+        conductivity = 0.03
+        [walls.left]
+        thermal = "isothermal"
+        temperature = 1.0
+        [walls.right]
+        thermal = "isothermal"
+        temperature = 0.0
+        [walls.bottom]
+        [walls.top]
+        [thermal]
+        initial_temperature = 0.5
+        adiabatic_walls = "mirror"
+        [flow]
+        gravity = 1.0
+        buoyancy = "boussinesq"
+        sound_speed = 5.0
+        shifting = 1.0
+        artificial_viscosity = 0.1
+        [run]
+        end_time = 1.0
+    "#;
+
+    fn noise(k: u64) -> f64 {
+        let x = k.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    /// The pass over runs of interior rows, compiled for each set of terms, sums bitwise what
+    /// the pass that tests both ends of every pair sums, for each of the 32 sets of the five
+    /// terms, on jittered particles with random velocities and temperatures.
+    #[test]
+    fn interior_rows_sum_what_the_general_row_sums_for_every_term_set() {
+        let c = crate::case::parse(EVERY_TERM, &[]).expect("case parses");
+        let prm = crate::params::derive(&c, EVERY_TERM, &[]).expect("case is valid");
+        let mut p = crate::setup::initial_particles(&prm);
+        for i in 0..p.len() {
+            if p.kind[i] == FLUID {
+                p.pos[i] += Vector::new(noise(3 * i as u64), noise(3 * i as u64 + 1)) * (0.2 * prm.dx);
+                p.vel.as_mut().expect("velocity")[i] = Vector::new(noise(5 * i as u64), noise(5 * i as u64 + 1));
+                p.temp.as_mut().expect("temperature")[i] = 0.5 + 0.5 * noise(7 * i as u64);
+            }
+        }
+        // The solver sets the densities, pressures and wall states the pair terms read.
+        let s = Solver::new(prm.clone(), p, SerialDomain).expect("solver");
+        let (p, kernel) = (&s.p, WendlandC2::new(prm.h));
+        let nb = Neighbours::build(&kernel, &p.pos, &p.gid, &p.kind, p.n_owned, prm.origin());
+        let every = PairTerms {
+            shifting: Some(Shifting { a: prm.shifting, h: prm.h, inv_w_dx: 1.0 / kernel.w(prm.dx) }),
+            pressure: Some(PressureForce { mass: prm.mass, split: prm.hydrostatic_split() }),
+            viscous: Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale)),
+            artificial_viscosity: Some(ArtificialViscosity::new(prm.mass, prm.artificial_viscosity, prm.c0, prm.h)),
+            conduction: Some(Conduction::new(prm.mass, prm.k, prm.laplacian_scale, prm.h, prm.support, &prm.walls, prm.mirror_adiabatic)),
+        };
+        assert!(p.conductivity.is_some(), "a conductivity field");
+        let bits = |sums: &[Sums]| -> Vec<u64> {
+            sums.iter().flat_map(|s| [s.grad_c, s.a_p, s.a_v, s.a_av].into_iter().flat_map(|v| [v.x, v.y]).chain([s.heat])).map(f64::to_bits).collect()
+        };
+        let mut interior_rows = 0;
+        for set in 0..32u8 {
+            let on = |bit: u8| set & bit != 0;
+            let terms = PairTerms {
+                shifting: every.shifting.filter(|_| on(SHIFTING)),
+                pressure: every.pressure.filter(|_| on(PRESSURE)),
+                viscous: every.viscous.filter(|_| on(VISCOUS)),
+                artificial_viscosity: every.artificial_viscosity.filter(|_| on(ARTIFICIAL_VISCOSITY)),
+                conduction: every.conduction.clone().filter(|_| on(CONDUCTION)),
+            };
+            assert_eq!(terms.present(), set);
+            let mut scratch = PairScratch::default();
+            terms.gather(p, &mut scratch);
+            let view = PairInputs {
+                gathered: &scratch.gathered,
+                mirror_mask: &scratch.mirror_mask,
+                interior: &scratch.interior,
+                kind: &p.kind,
+                cond: p.conductivity.as_deref(),
+                n_owned: p.n_owned,
+                e2: eta2(prm.h),
+            };
+            let groups = prm.walls.len();
+            let (mut sums, mut heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
+            terms.sum_rows(&kernel, &nb, &view, &mut sums, &mut heat);
+            let (mut want, mut want_heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
+            for (row, &i) in nb.order().iter().enumerate() {
+                terms.row(&kernel, set, i as usize, nb.row(row), &view, &mut want, &mut want_heat);
+            }
+            assert!(bits(&sums) == bits(&want), "term set {set:05b}: the sums differ");
+            assert!(heat.iter().zip(&want_heat).all(|(a, b)| a.raw() == b.raw()), "term set {set:05b}: the wall heat differs");
+            assert!(set == 0 || bits(&sums).iter().any(|&b| b != 0), "term set {set:05b}: nothing summed");
+            // The last set, every term on: the interior pass has rows to take, and so has the other.
+            let is_interior = |row: usize| scratch.interior[nb.order()[row] as usize] && nb.partners(row).iter().all(|&j| scratch.interior[j as usize]);
+            interior_rows = (0..nb.order().len()).filter(|&row| is_interior(row)).count();
+        }
+        let rows = nb.order().len();
+        assert!(interior_rows > rows / 4 && interior_rows < rows, "{interior_rows} of {rows} rows interior");
+    }
 }
