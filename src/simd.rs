@@ -245,6 +245,31 @@ mod tests {
         (list[..k].to_vec(), d2[..k].iter().map(|d| d.to_bits()).collect())
     }
 
+    /// The squared distances every form keeps are bitwise those the pair terms form from the
+    /// same positions, (x_i - x_j).norm_squared(), which they use for the Laplacian factor.
+    #[test]
+    fn kept_squared_distances_are_those_of_the_pair_terms() {
+        let xi = Vector::new(0.3141592653589793, -2.718281828459045);
+        let n = 37;
+        let idx: Vec<u32> = (0..n as u32).collect();
+        let at = |k: usize| xi + Vector::new((k as f64 * 0.7548776662466927).fract() - 0.5, (k as f64 * 0.5698402909980532).fract() - 0.5) * 0.3;
+        let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| at(k)[d]).collect());
+        let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
+        let want = |list: &[u32]| -> Vec<u64> { list.iter().map(|&k| (xi - at(k as usize)).norm_squared().to_bits()).collect() };
+        let isa = Isa::detected();
+        let mut forms = vec![kept::<Scalar>(&xi, 1.0, &idx, c)];
+        if isa >= Isa::Avx2 {
+            forms.push(kept::<Avx2>(&xi, 1.0, &idx, c));
+        }
+        if isa == Isa::Avx512 {
+            forms.push(kept::<Avx512>(&xi, 1.0, &idx, c));
+        }
+        for (list, d2) in forms {
+            assert_eq!(list.len(), n, "every candidate is inside");
+            assert_eq!(d2, want(&list));
+        }
+    }
+
     /// Every form this CPU has keeps the same candidates as the scalar one, with bitwise the
     /// same squared distances: for every pattern of inside and outside of up to 12 candidates
     /// (every kept-lane mask at every position, every tail length), with candidates exactly on

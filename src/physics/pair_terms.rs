@@ -68,7 +68,8 @@ const CONDUCTION: u8 = 16;
 
 /// Pair (i, j)'s parts of the terms (`PairTerms::parts`).
 struct Parts {
-    /// i's part of each antisymmetric term and of shifting (conduction apart).
+    /// i's part of shifting, pressure and viscosity (its artificial viscosity and heat stay
+    /// zero: they are `a_av` and the conduction of the rows).
     of_i: Sums,
     /// j's part of shifting.
     grad_c_j: Vector,
@@ -263,20 +264,24 @@ impl PairTerms {
         }
     }
 
-    /// Add every row's terms to the sums, row after row in the global order.
+    /// Add every row's terms to the sums, row after row in the global order; return how many
+    /// rows the interior pass took.
     #[inline(always)]
-    fn sum_rows<K: Kernel>(&self, kernel: &K, nb: &Neighbours, view: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
+    fn sum_rows<K: Kernel>(&self, kernel: &K, nb: &Neighbours, view: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
         let (rows, terms) = (nb.order().len(), self.present());
-        let mut row = 0;
+        let (mut row, mut interior) = (0, 0);
         while row < rows {
             // The run of interior rows from `row` on, in the pass compiled for the terms
             // present; then the row that ended it, in the pass that tests both ends.
-            row = with_term_set!(terms, T => self.interior_rows::<T>(nb, row, view, sums));
+            let end = with_term_set!(terms, T => self.interior_rows::<T>(nb, row, view, sums));
+            interior += end - row;
+            row = end;
             if row < rows {
                 self.row(kernel, terms, nb.order()[row] as usize, nb.row(row), view, sums, wall_heat);
                 row += 1;
             }
         }
+        interior
     }
 
     /// Pair (i, j)'s parts of the terms for which `on` is true, from i's and j's records and
@@ -284,8 +289,11 @@ impl PairTerms {
     #[inline(always)]
     fn parts(&self, on: impl Fn(u8) -> bool, me: &Gathered, other: &Gathered, w: f64, f: f64, e2: f64) -> Parts {
         let r = me.x - other.x;
-        // |r_ij|^2 is formed as the neighbour search formed it, so it is the same number.
-        let (lap, inv_nn) = if on(VISCOUS | CONDUCTION) { (laplacian_factor(r.norm_squared(), f, e2), me.inv_n * other.inv_n) } else { (0.0, 0.0) };
+        // The same number as the neighbour search's squared distance: the same positions (they
+        // do not move between the search and the pair terms), and the squares of the same
+        // differences summed in the same order (`simd::Filter`; a test there checks it).
+        let d2 = r.norm_squared();
+        let (lap, inv_nn) = if on(VISCOUS | CONDUCTION) { (laplacian_factor(d2, f, e2), me.inv_n * other.inv_n) } else { (0.0, 0.0) };
         let mut of_i = Sums::default();
         let mut grad_c_j = Vector::zeros();
         if on(SHIFTING) {
@@ -301,7 +309,7 @@ impl PairTerms {
             of_i.a_v = self.viscous.expect("viscosity is on").pair(lap, inv_nn, me.v - other.v);
         }
         let a_av = if on(ARTIFICIAL_VISCOSITY) {
-            self.artificial_viscosity.expect("artificial viscosity is on").pair(r, r.norm_squared(), f, me.n, other.n, me.v - other.v)
+            self.artificial_viscosity.expect("artificial viscosity is on").pair(r, d2, f, me.n, other.n, me.v - other.v)
         } else {
             None
         };
@@ -312,7 +320,9 @@ impl PairTerms {
     /// one, to the sums of their particles and partners; return that row (or the row count).
     /// An interior row is an owned fluid particle's with owned fluid partners, none near a
     /// mirrored wall: most rows are, and their pass has no test of either end. `TERMS`: the
-    /// terms present (`present`).
+    /// terms present (`present`). It chooses the instruction set itself, rather than being
+    /// inlined into each of `evaluate`'s, so that it is compiled for each term set and
+    /// instruction set but not for each kernel as well.
     fn interior_rows<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
         // SAFETY: `isa()` takes only a set the CPU has.
         #[cfg(target_arch = "x86_64")]
@@ -349,6 +359,9 @@ impl PairTerms {
     fn interior_rows_with<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
         let on = |bits: u8| TERMS & bits != 0;
         let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
+        // What makes the unchecked indexing below sound: one sum per owned particle, and a
+        // record for every particle (`gather`).
+        assert!(sums.len() == v.n_owned && v.n_owned <= v.gathered.len(), "sums for the owned particles, records for all");
         for (row, &i) in nb.order().iter().enumerate().skip(first) {
             let i = i as usize;
             if !(v.interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize])) {
@@ -359,9 +372,9 @@ impl PairTerms {
             // order; no other pair of the row touches them.
             let mut mine = sums[i];
             for Pair { j, w, f } in nb.row(row) {
-                // SAFETY: an interior row's partners are owned (`interior`), so j is below
-                // `n_owned`, the length of `sums`, and of `gathered` (every particle's).
-                debug_assert!(j < sums.len() && sums.len() <= v.gathered.len());
+                // SAFETY: an interior row's partners are owned particles (`gather` marks only
+                // those below `n_owned` interior), so j < n_owned = sums.len() <= gathered.len().
+                debug_assert!(j < v.n_owned);
                 let (other, to_j) = unsafe { (v.gathered.get_unchecked(j), sums.get_unchecked_mut(j)) };
                 let parts = self.parts(on, me, other, w, f, v.e2);
                 mine.add(&parts.of_i, parts.a_av);
@@ -540,7 +553,6 @@ mod tests {
         let bits = |sums: &[Sums]| -> Vec<u64> {
             sums.iter().flat_map(|s| [s.grad_c, s.a_p, s.a_v, s.a_av].into_iter().flat_map(|v| [v.x, v.y]).chain([s.heat])).map(f64::to_bits).collect()
         };
-        let mut interior_rows = 0;
         for set in 0..32u8 {
             let on = |bit: u8| set & bit != 0;
             let terms = PairTerms {
@@ -564,19 +576,28 @@ mod tests {
             };
             let groups = prm.walls.len();
             let (mut sums, mut heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
-            terms.sum_rows(&kernel, &nb, &view, &mut sums, &mut heat);
+            let taken = terms.sum_rows(&kernel, &nb, &view, &mut sums, &mut heat);
             let (mut want, mut want_heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
             for (row, &i) in nb.order().iter().enumerate() {
                 terms.row(&kernel, set, i as usize, nb.row(row), &view, &mut want, &mut want_heat);
             }
             assert!(bits(&sums) == bits(&want), "term set {set:05b}: the sums differ");
             assert!(heat.iter().zip(&want_heat).all(|(a, b)| a.raw() == b.raw()), "term set {set:05b}: the wall heat differs");
-            assert!(set == 0 || bits(&sums).iter().any(|&b| b != 0), "term set {set:05b}: nothing summed");
-            // The last set, every term on: the interior pass has rows to take, and so has the other.
-            let is_interior = |row: usize| scratch.interior[nb.order()[row] as usize] && nb.partners(row).iter().all(|&j| scratch.interior[j as usize]);
-            interior_rows = (0..nb.order().len()).filter(|&row| is_interior(row)).count();
+            // Each term present sums something, and each term absent nothing.
+            let sum_of = |term: fn(&Sums) -> [f64; 2]| sums.iter().any(|s| term(s) != [0.0; 2]);
+            let fields: [(u8, fn(&Sums) -> [f64; 2]); 5] = [
+                (SHIFTING, |s| [s.grad_c.x, s.grad_c.y]),
+                (PRESSURE, |s| [s.a_p.x, s.a_p.y]),
+                (VISCOUS, |s| [s.a_v.x, s.a_v.y]),
+                (ARTIFICIAL_VISCOSITY, |s| [s.a_av.x, s.a_av.y]),
+                (CONDUCTION, |s| [s.heat, 0.0]),
+            ];
+            for (bit, term) in fields {
+                assert_eq!(sum_of(term), on(bit), "term set {set:05b}, term {bit:05b}");
+            }
+            // The interior pass took part, and so did the general one.
+            let rows = nb.order().len();
+            assert!(taken > rows / 4 && taken < rows, "term set {set:05b}: the interior pass took {taken} of {rows} rows");
         }
-        let rows = nb.order().len();
-        assert!(interior_rows > rows / 4 && interior_rows < rows, "{interior_rows} of {rows} rows interior");
     }
 }
