@@ -15,7 +15,6 @@
 //! pair is antisymmetric, so heat is still conserved to round-off.
 
 use crate::exact_sum::ExactSum;
-use crate::kernel::Kernel;
 use crate::math::Vector;
 use crate::params::WallGroup;
 use crate::particles::{Kind, FLUID};
@@ -97,11 +96,11 @@ impl Conduction {
     ///   mirrored walls of i's `mask_i` (`mirrors_near`);
     /// - any other: `pair`'s term.
     ///
-    /// Positions `x_i`, `x_j`; k_ij, T_i - T_j = `t_ij`, the pair's `laplacian_factor` and
-    /// 1/(n_i n_j) = `inv_nn`.
+    /// The kernel's F(r) = (dW/dr)/r `kernel_f` (for the mirror terms); positions `x_i`, `x_j`;
+    /// k_ij, T_i - T_j = `t_ij`, the pair's `laplacian_factor` and 1/(n_i n_j) = `inv_nn`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub fn add_pair<K: Kernel>(&self, kernel: &K, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, mask_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, lap: f64, inv_nn: f64) {
+    pub fn add_pair(&self, kernel_f: &dyn Fn(f64) -> f64, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, mask_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, lap: f64, inv_nn: f64) {
         let partner = self.partner[kind_j as usize];
         if partner == Partner::Mirrored {
             return;
@@ -110,7 +109,7 @@ impl Conduction {
         *q += term;
         match partner {
             Partner::Isothermal(g) => wall_heat[g].add(term),
-            _ if mask_i != 0 && kind_j == FLUID => self.add_mirror_pairs(kernel, q, mask_i, x_i, x_j, k_ij, t_ij, inv_nn),
+            _ if mask_i != 0 && kind_j == FLUID => self.add_mirror_pairs(kernel_f, q, mask_i, x_i, x_j, k_ij, t_ij, inv_nn),
             _ => {}
         }
     }
@@ -127,7 +126,7 @@ impl Conduction {
     /// with k_ij, T_i - T_j = `t_ij` and 1/(n_i n_j) = `inv_nn`; added to `q` wall by wall.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn add_mirror_pairs<K: Kernel>(&self, kernel: &K, q: &mut f64, near_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, inv_nn: f64) {
+    fn add_mirror_pairs(&self, kernel_f: &dyn Fn(f64) -> f64, q: &mut f64, near_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, inv_nn: f64) {
         for (g, wall) in self.mirrors.iter().enumerate() {
             if near_i & 1 << g == 0 {
                 continue;
@@ -137,7 +136,7 @@ impl Conduction {
             if d2 >= self.support * self.support {
                 continue;
             }
-            let f = kernel.w_and_f(d2.sqrt()).1;
+            let f = kernel_f(d2.sqrt());
             *q += Self::pair(k_ij, t_ij, laplacian_factor(d2, f, self.e2), inv_nn);
         }
     }

@@ -197,42 +197,6 @@ impl PairTerms {
     /// direction, add the forces to the acceleration and the heating to dU/dt, and add each
     /// isothermal wall group's heat flow into the fluid to `wall_heat`.
     pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
-        // SAFETY: `isa()` takes only a set the CPU has.
-        #[cfg(target_arch = "x86_64")]
-        match crate::simd::isa() {
-            crate::simd::Isa::Avx512 => return unsafe { self.evaluate_avx512(kernel, p, nb, wall_heat, scratch) },
-            crate::simd::Isa::Avx2 => return unsafe { self.evaluate_avx2(kernel, p, nb, wall_heat, scratch) },
-            crate::simd::Isa::Scalar => {}
-        }
-        self.evaluate_with(kernel, p, nb, wall_heat, scratch)
-    }
-
-    /// `evaluate_with` compiled for AVX-512, whose 32 vector registers hold the sums that
-    /// otherwise go to memory every pair; bitwise the same results (no contraction into fused
-    /// multiply-adds).
-    ///
-    /// # Safety
-    /// The CPU must have AVX-512 F and VL and POPCNT.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx512vl,popcnt")]
-    unsafe fn evaluate_avx512<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
-        self.evaluate_with(kernel, p, nb, wall_heat, scratch)
-    }
-
-    /// `evaluate_with` compiled for AVX2 (three-operand instructions, 256-bit vectors);
-    /// bitwise the same results.
-    ///
-    /// # Safety
-    /// The CPU must have AVX2 and POPCNT.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,popcnt")]
-    unsafe fn evaluate_avx2<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
-        self.evaluate_with(kernel, p, nb, wall_heat, scratch)
-    }
-
-    /// The sums themselves.
-    #[inline(always)]
-    fn evaluate_with<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
         self.gather(p, scratch);
         let PairScratch { gathered, mirror_mask, interior, sums } = scratch;
         // The sums are zero between evaluations (the last one took them), so only new places
@@ -240,7 +204,7 @@ impl PairTerms {
         sums.resize(p.n_owned, Sums::default());
         let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
         let view = PairInputs { gathered, mirror_mask, interior, kind, cond: conductivity.as_deref(), n_owned: *n_owned, e2: eta2(kernel.h()) };
-        self.sum_rows(kernel, nb, &view, sums, wall_heat);
+        self.sum_rows(&|r| kernel.w_and_f(r).1, nb, &view, sums, wall_heat);
         let kind = view.kind;
         for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
             let s = std::mem::take(&mut sums[i]);
@@ -264,22 +228,17 @@ impl PairTerms {
         }
     }
 
-    /// Add every row's terms to the sums, row after row in the global order; return how many
-    /// rows the interior pass took.
-    #[inline(always)]
-    fn sum_rows<K: Kernel>(&self, kernel: &K, nb: &Neighbours, view: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
+    /// Add every row's terms to the sums, row after row in the global order, in runs of interior
+    /// rows and of the others, each in the pass compiled for the terms present; return how many
+    /// rows the interior pass took. `kernel_f`: the kernel's F(r) (for conduction's mirror
+    /// pairs).
+    fn sum_rows(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, view: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
         let (rows, terms) = (nb.order().len(), self.present());
         let (mut row, mut interior) = (0, 0);
         while row < rows {
-            // The run of interior rows from `row` on, in the pass compiled for the terms
-            // present; then the row that ended it, in the pass that tests both ends.
-            let end = with_term_set!(terms, T => self.interior_rows::<T>(nb, row, view, sums));
+            let end = with_term_set!(terms, T => self.rows::<T, true>(kernel_f, nb, row, view, sums, wall_heat));
             interior += end - row;
-            row = end;
-            if row < rows {
-                self.row(kernel, terms, nb.order()[row] as usize, nb.row(row), view, sums, wall_heat);
-                row += 1;
-            }
+            row = with_term_set!(terms, T => self.rows::<T, false>(kernel_f, nb, end, view, sums, wall_heat));
         }
         interior
     }
@@ -316,88 +275,107 @@ impl PairTerms {
         Parts { of_i, grad_c_j, a_av, lap, inv_nn }
     }
 
-    /// Add the terms of the interior rows from `first` on, up to the first row that is not
-    /// one, to the sums of their particles and partners; return that row (or the row count).
-    /// An interior row is an owned fluid particle's with owned fluid partners, none near a
-    /// mirrored wall: most rows are, and their pass has no test of either end. `TERMS`: the
-    /// terms present (`present`). It chooses the instruction set itself, rather than being
-    /// inlined into each of `evaluate`'s, so that it is compiled for each term set and
-    /// instruction set but not for each kernel as well.
-    fn interior_rows<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
+    /// Add the terms `TERMS` (`present`) of the rows from `first` on that are interior
+    /// (`INTERIOR`) or not, up to the first row of the other kind, to the sums of their particles
+    /// and partners; return that row (or the row count). An interior row is an owned fluid
+    /// particle's with owned fluid partners, none near a mirrored wall: most rows are, and their
+    /// pass has no test of either end. Each pass is compiled for each term set and instruction
+    /// set (not for each kernel: `kernel_f`, used only by the mirror pairs of conduction, is
+    /// called through a pointer).
+    #[allow(clippy::too_many_arguments)]
+    fn rows<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
         // SAFETY: `isa()` takes only a set the CPU has.
         #[cfg(target_arch = "x86_64")]
         match crate::simd::isa() {
-            crate::simd::Isa::Avx512 => return unsafe { self.interior_rows_avx512::<TERMS>(nb, first, v, sums) },
-            crate::simd::Isa::Avx2 => return unsafe { self.interior_rows_avx2::<TERMS>(nb, first, v, sums) },
+            crate::simd::Isa::Avx512 => return unsafe { self.rows_avx512::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat) },
+            crate::simd::Isa::Avx2 => return unsafe { self.rows_avx2::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat) },
             crate::simd::Isa::Scalar => {}
         }
-        self.interior_rows_with::<TERMS>(nb, first, v, sums)
+        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat)
     }
 
-    /// `interior_rows_with` compiled for AVX-512, as `evaluate_avx512`.
+    /// `rows_with` compiled for AVX-512, whose 32 vector registers hold the sums that otherwise
+    /// go to memory every pair; bitwise the same results (no contraction into fused
+    /// multiply-adds).
     ///
     /// # Safety
     /// The CPU must have AVX-512 F and VL and POPCNT.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
-    unsafe fn interior_rows_avx512<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
-        self.interior_rows_with::<TERMS>(nb, first, v, sums)
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn rows_avx512<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
+        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat)
     }
 
-    /// `interior_rows_with` compiled for AVX2, as `evaluate_avx2`.
+    /// `rows_with` compiled for AVX2 (three-operand instructions, 256-bit vectors); bitwise the
+    /// same results.
     ///
     /// # Safety
     /// The CPU must have AVX2 and POPCNT.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,popcnt")]
-    unsafe fn interior_rows_avx2<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
-        self.interior_rows_with::<TERMS>(nb, first, v, sums)
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn rows_avx2<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
+        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat)
     }
 
-    /// The pass of `interior_rows` itself.
+    /// The pass of `rows` itself.
     #[inline(always)]
-    fn interior_rows_with<const TERMS: u8>(&self, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums]) -> usize {
-        let on = |bits: u8| TERMS & bits != 0;
-        let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
-        // What makes the unchecked indexing below sound: one sum per owned particle, and a
-        // record for every particle (`gather`).
+    #[allow(clippy::too_many_arguments)]
+    fn rows_with<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
+        // What makes the unchecked indexing of the interior rows sound: one sum per owned
+        // particle, and a record for every particle (`gather`).
         assert!(sums.len() == v.n_owned && v.n_owned <= v.gathered.len(), "sums for the owned particles, records for all");
         for (row, &i) in nb.order().iter().enumerate().skip(first) {
             let i = i as usize;
-            if !(v.interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize])) {
+            if (v.interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize])) != INTERIOR {
                 return row;
             }
-            let me = &v.gathered[i];
-            // i's sums so far (from the rows before) in registers while its row adds to them in
-            // order; no other pair of the row touches them.
-            let mut mine = sums[i];
-            for Pair { j, w, f } in nb.row(row) {
-                // SAFETY: an interior row's partners are owned particles (`gather` marks only
-                // those below `n_owned` interior), so j < n_owned = sums.len() <= gathered.len().
-                debug_assert!(j < v.n_owned);
-                let (other, to_j) = unsafe { (v.gathered.get_unchecked(j), sums.get_unchecked_mut(j)) };
-                let parts = self.parts(on, me, other, w, f, v.e2);
-                mine.add(&parts.of_i, parts.a_av);
-                to_j.add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
-                if let Some(c) = conduction {
-                    // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
-                    let heat = Conduction::pair(c.k_ij(v.cond, i, j), me.t - other.t, parts.lap, parts.inv_nn);
-                    mine.heat += heat;
-                    to_j.heat -= heat;
-                }
+            if INTERIOR {
+                self.interior_row::<TERMS>(i, nb.row(row), v, sums);
+            } else {
+                self.row::<TERMS>(kernel_f, i, nb.row(row), v, sums, wall_heat);
             }
-            sums[i] = mine;
         }
         nb.order().len()
     }
 
-    /// Add the terms `terms` (`present`) of particle i's row `pairs` to i's sums (if i is an
-    /// owned fluid particle) and to each partner's (if it is one), with the wall heat and the
-    /// mirror pairs of conduction.
+    /// Add the terms `TERMS` of interior particle i's row `pairs` to i's sums and to each
+    /// partner's, with no test of either end.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn row<K: Kernel>(&self, kernel: &K, terms: u8, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
-        let on = |bits: u8| terms & bits != 0;
+    fn interior_row<const TERMS: u8>(&self, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums]) {
+        let on = |bits: u8| TERMS & bits != 0;
+        let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
+        let me = &v.gathered[i];
+        // i's sums so far (from the rows before) in registers while its row adds to them in
+        // order; no other pair of the row touches them.
+        let mut mine = sums[i];
+        for Pair { j, w, f } in pairs {
+            // SAFETY: an interior row's partners are owned particles (`gather` marks only
+            // those below `n_owned` interior), so j < n_owned = sums.len() <= gathered.len()
+            // (`rows_with` asserts the lengths).
+            debug_assert!(j < v.n_owned);
+            let (other, to_j) = unsafe { (v.gathered.get_unchecked(j), sums.get_unchecked_mut(j)) };
+            let parts = self.parts(on, me, other, w, f, v.e2);
+            mine.add(&parts.of_i, parts.a_av);
+            to_j.add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
+            if let Some(c) = conduction {
+                // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
+                let heat = Conduction::pair(c.k_ij(v.cond, i, j), me.t - other.t, parts.lap, parts.inv_nn);
+                mine.heat += heat;
+                to_j.heat -= heat;
+            }
+        }
+        sums[i] = mine;
+    }
+
+    /// Add the terms `TERMS` of particle i's row `pairs` to i's sums (if i is an owned fluid
+    /// particle) and to each partner's (if it is one), with the wall heat and the mirror pairs
+    /// of conduction (`kernel_f`: the kernel's F(r)).
+    #[inline(always)]
+    fn row<const TERMS: u8>(&self, kernel_f: &dyn Fn(f64) -> f64, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
+        let on = |bits: u8| TERMS & bits != 0;
+        let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
         let is_target = |i: usize| i < v.n_owned && v.kind[i] == FLUID;
         let i_target = is_target(i);
         let me = &v.gathered[i];
@@ -415,13 +393,13 @@ impl PairTerms {
             if j_target {
                 sums[j].add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
             }
-            if let Some(c) = &self.conduction {
+            if let Some(c) = conduction {
                 let (k_ij, t_ij) = (c.k_ij(v.cond, i, j), me.t - other.t);
                 if i_target {
-                    c.add_pair(kernel, &mut mine.heat, wall_heat, v.kind[j], v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, parts.lap, parts.inv_nn);
+                    c.add_pair(kernel_f, &mut mine.heat, wall_heat, v.kind[j], v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, parts.lap, parts.inv_nn);
                 }
                 if j_target {
-                    c.add_pair(kernel, &mut sums[j].heat, wall_heat, v.kind[i], v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, parts.lap, parts.inv_nn);
+                    c.add_pair(kernel_f, &mut sums[j].heat, wall_heat, v.kind[i], v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, parts.lap, parts.inv_nn);
                 }
             }
         }
@@ -523,9 +501,9 @@ mod tests {
         ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 
-    /// The pass over runs of interior rows, compiled for each set of terms, sums bitwise what
-    /// the pass that tests both ends of every pair sums, for each of the 32 sets of the five
-    /// terms, on jittered particles with random velocities and temperatures.
+    /// The pass over runs of interior rows sums bitwise what the pass that tests both ends of
+    /// every pair sums over every row, for each of the 32 sets of the five terms, on jittered
+    /// particles with random velocities and temperatures.
     #[test]
     fn interior_rows_sum_what_the_general_row_sums_for_every_term_set() {
         let c = crate::case::parse(EVERY_TERM, &[]).expect("case parses");
@@ -576,10 +554,11 @@ mod tests {
             };
             let groups = prm.walls.len();
             let (mut sums, mut heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
-            let taken = terms.sum_rows(&kernel, &nb, &view, &mut sums, &mut heat);
+            let kernel_f = |r: f64| kernel.w_and_f(r).1;
+            let taken = terms.sum_rows(&kernel_f, &nb, &view, &mut sums, &mut heat);
             let (mut want, mut want_heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
             for (row, &i) in nb.order().iter().enumerate() {
-                terms.row(&kernel, set, i as usize, nb.row(row), &view, &mut want, &mut want_heat);
+                with_term_set!(set, T => terms.row::<T>(&kernel_f, i as usize, nb.row(row), &view, &mut want, &mut want_heat));
             }
             assert!(bits(&sums) == bits(&want), "term set {set:05b}: the sums differ");
             assert!(heat.iter().zip(&want_heat).all(|(a, b)| a.raw() == b.raw()), "term set {set:05b}: the wall heat differs");
