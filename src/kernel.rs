@@ -1,5 +1,8 @@
-//! SPH smoothing kernels behind one trait, so that inner loops are monomorphised per kernel
-//! (static dispatch), and the kernel is chosen by the case (`resolution.kernel`).
+//! SPH smoothing kernels behind one trait, so that the loops that evaluate them (the neighbour
+//! search's kernel pass, the centre-line sampling of the benchmark) are monomorphised per kernel
+//! (static dispatch), and the kernel is chosen by the case (`resolution.kernel`). The stages
+//! read the values the search stored; only conduction's mirror pairs evaluate the kernel, through
+//! a pointer.
 
 use crate::math::{pi, DIM};
 use serde::{Deserialize, Serialize};

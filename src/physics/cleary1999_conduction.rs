@@ -123,7 +123,8 @@ impl Conduction {
 
     /// The mirror part of fluid pair (i, j) in m dU_i/dt: j through its image across each
     /// mirrored wall of `near_i` (`mirrors_near` of i) whose image lies within the support,
-    /// with k_ij, T_i - T_j = `t_ij` and 1/(n_i n_j) = `inv_nn`; added to `q` wall by wall.
+    /// with the kernel's F(r) `kernel_f`, k_ij, T_i - T_j = `t_ij` and 1/(n_i n_j) = `inv_nn`;
+    /// added to `q` wall by wall.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn add_mirror_pairs(&self, kernel_f: &dyn Fn(f64) -> f64, q: &mut f64, near_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, inv_nn: f64) {

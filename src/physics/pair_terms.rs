@@ -58,8 +58,9 @@ struct PairInputs<'a> {
 }
 
 /// The terms of a case, one bit each (`PairTerms::present`). A bit set is the const parameter
-/// of the pass over interior rows, compiled once for each set, so that a term the case does not
-/// call for costs no test in a pair, and one it calls for no test of whether it is there.
+/// of the passes over the rows (`PairTerms::rows`), compiled once for each set, so that a term
+/// the case does not call for costs no test in a pair, and one it calls for no test of whether
+/// it is there.
 const SHIFTING: u8 = 1;
 const PRESSURE: u8 = 2;
 const VISCOUS: u8 = 4;
@@ -326,6 +327,8 @@ impl PairTerms {
         // What makes the unchecked indexing of the interior rows sound: one sum per owned
         // particle, and a record for every particle (`gather`).
         assert!(sums.len() == v.n_owned && v.n_owned <= v.gathered.len(), "sums for the owned particles, records for all");
+        // A term missing from `TERMS` would be left out without a word.
+        debug_assert_eq!(TERMS, self.present(), "the pass for the terms present");
         for (row, &i) in nb.order().iter().enumerate().skip(first) {
             let i = i as usize;
             if (v.interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize])) != INTERIOR {
@@ -501,11 +504,12 @@ mod tests {
         ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 
-    /// The pass over runs of interior rows sums bitwise what the pass that tests both ends of
-    /// every pair sums over every row, for each of the 32 sets of the five terms, on jittered
-    /// particles with random velocities and temperatures.
+    /// `sum_rows`, which takes runs of interior rows through their own pass and the other rows
+    /// through the general one, each compiled for the instruction set the CPU has, sums bitwise
+    /// what the general row (compiled for the baseline) sums over every row, for each of the 32
+    /// sets of the five terms, on jittered particles with random velocities and temperatures.
     #[test]
-    fn interior_rows_sum_what_the_general_row_sums_for_every_term_set() {
+    fn sum_rows_sums_what_the_general_row_sums_for_every_term_set() {
         let c = crate::case::parse(EVERY_TERM, &[]).expect("case parses");
         let prm = crate::params::derive(&c, EVERY_TERM, &[]).expect("case is valid");
         let mut p = crate::setup::initial_particles(&prm);
