@@ -334,75 +334,54 @@ impl PairTerms {
             if (v.interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize])) != INTERIOR {
                 return row;
             }
-            if INTERIOR {
-                self.interior_row::<TERMS>(i, nb.row(row), v, sums);
-            } else {
-                self.row::<TERMS>(kernel_f, i, nb.row(row), v, sums, wall_heat);
-            }
+            self.row::<TERMS, INTERIOR>(kernel_f, i, nb.row(row), v, sums, wall_heat);
         }
         nb.order().len()
     }
 
-    /// Add the terms `TERMS` of interior particle i's row `pairs` to i's sums and to each
-    /// partner's, with no test of either end.
+    /// Add the terms `TERMS` of particle i's row `pairs` to i's sums (if i is an owned fluid
+    /// particle) and to each partner's (if it is one), with the wall heat and the mirror pairs
+    /// of conduction (`kernel_f`: the kernel's F(r)). `INTERIOR`: i and every partner are owned
+    /// fluid particles away from mirrored walls, so neither end needs a test and a partner's
+    /// index needs no bounds check.
     #[inline(always)]
-    fn interior_row<const TERMS: u8>(&self, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums]) {
+    #[allow(clippy::too_many_arguments)]
+    fn row<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
         let on = |bits: u8| TERMS & bits != 0;
         let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
+        let is_target = |i: usize| INTERIOR || (i < v.n_owned && v.kind[i] == FLUID);
+        let i_target = is_target(i);
         let me = &v.gathered[i];
         // i's sums so far (from the rows before) in registers while its row adds to them in
         // order; no other pair of the row touches them.
-        let mut mine = sums[i];
-        for Pair { j, w, f } in pairs {
-            // SAFETY: an interior row's partners are owned particles (`gather` marks only
-            // those below `n_owned` interior), so j < n_owned = sums.len() <= gathered.len()
-            // (`rows_with` asserts the lengths).
-            debug_assert!(j < v.n_owned);
-            let (other, to_j) = unsafe { (v.gathered.get_unchecked(j), sums.get_unchecked_mut(j)) };
-            let parts = self.parts(on, me, other, w, f, v.e2);
-            mine.add(&parts.of_i, parts.a_av);
-            to_j.add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
-            if let Some(c) = conduction {
-                // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
-                let heat = Conduction::pair(c.k_ij(v.cond, i, j), me.t - other.t, parts.lap, parts.inv_nn);
-                mine.heat += heat;
-                to_j.heat -= heat;
-            }
-        }
-        sums[i] = mine;
-    }
-
-    /// Add the terms `TERMS` of particle i's row `pairs` to i's sums (if i is an owned fluid
-    /// particle) and to each partner's (if it is one), with the wall heat and the mirror pairs
-    /// of conduction (`kernel_f`: the kernel's F(r)).
-    #[inline(always)]
-    fn row<const TERMS: u8>(&self, kernel_f: &dyn Fn(f64) -> f64, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
-        let on = |bits: u8| TERMS & bits != 0;
-        let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
-        let is_target = |i: usize| i < v.n_owned && v.kind[i] == FLUID;
-        let i_target = is_target(i);
-        let me = &v.gathered[i];
         let mut mine = if i_target { sums[i] } else { Sums::default() };
         for Pair { j, w, f } in pairs {
             let j_target = is_target(j);
             if !i_target && !j_target {
                 continue;
             }
-            let other = &v.gathered[j];
+            let other = partner::<INTERIOR, _>(v.gathered, j);
             let parts = self.parts(on, me, other, w, f, v.e2);
             if i_target {
                 mine.add(&parts.of_i, parts.a_av);
             }
             if j_target {
-                sums[j].add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
+                partner_mut::<INTERIOR, _>(sums, j).add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
             }
             if let Some(c) = conduction {
                 let (k_ij, t_ij) = (c.k_ij(v.cond, i, j), me.t - other.t);
-                if i_target {
-                    c.add_pair(kernel_f, &mut mine.heat, wall_heat, v.kind[j], v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, parts.lap, parts.inv_nn);
-                }
-                if j_target {
-                    c.add_pair(kernel_f, &mut sums[j].heat, wall_heat, v.kind[i], v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, parts.lap, parts.inv_nn);
+                if INTERIOR {
+                    // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
+                    let heat = Conduction::pair(k_ij, t_ij, parts.lap, parts.inv_nn);
+                    mine.heat += heat;
+                    partner_mut::<INTERIOR, _>(sums, j).heat -= heat;
+                } else {
+                    if i_target {
+                        c.add_pair(kernel_f, &mut mine.heat, wall_heat, v.kind[j], v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, parts.lap, parts.inv_nn);
+                    }
+                    if j_target {
+                        c.add_pair(kernel_f, &mut sums[j].heat, wall_heat, v.kind[i], v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, parts.lap, parts.inv_nn);
+                    }
                 }
             }
         }
@@ -450,6 +429,31 @@ struct Gathered {
     q: f64,
     /// Temperature (K); zero without heat.
     t: f64,
+}
+
+/// Partner j's entry of `entries`, without a bounds check in an interior row (`UNCHECKED`).
+/// SAFETY of the unchecked form: an interior row's partners are owned particles (`gather`
+/// marks only those below `n_owned` interior), and `PairTerms::rows_with` asserts that the sums
+/// hold `n_owned` entries and the records at least that many.
+#[inline(always)]
+fn partner<const UNCHECKED: bool, T>(entries: &[T], j: usize) -> &T {
+    debug_assert!(j < entries.len());
+    if UNCHECKED {
+        unsafe { entries.get_unchecked(j) }
+    } else {
+        &entries[j]
+    }
+}
+
+/// `partner`, to write.
+#[inline(always)]
+fn partner_mut<const UNCHECKED: bool, T>(entries: &mut [T], j: usize) -> &mut T {
+    debug_assert!(j < entries.len());
+    if UNCHECKED {
+        unsafe { entries.get_unchecked_mut(j) }
+    } else {
+        &mut entries[j]
+    }
 }
 
 #[cfg(test)]
@@ -562,7 +566,7 @@ mod tests {
             let taken = terms.sum_rows(&kernel_f, &nb, &view, &mut sums, &mut heat);
             let (mut want, mut want_heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
             for (row, &i) in nb.order().iter().enumerate() {
-                with_term_set!(set, T => terms.row::<T>(&kernel_f, i as usize, nb.row(row), &view, &mut want, &mut want_heat));
+                with_term_set!(set, T => terms.row::<T, false>(&kernel_f, i as usize, nb.row(row), &view, &mut want, &mut want_heat));
             }
             assert!(bits(&sums) == bits(&want), "term set {set:05b}: the sums differ");
             assert!(heat.iter().zip(&want_heat).all(|(a, b)| a.raw() == b.raw()), "term set {set:05b}: the wall heat differs");
