@@ -149,8 +149,9 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
 
     let (mut solver, mut writer, mut next_output) = match state {
         None => {
-            let solver = Solver::new(prm.clone(), mine, domain)?;
+            let mut solver = Solver::new(prm.clone(), mine, domain)?;
             let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, Vec::new(), 0.0);
+            solver.release_neighbour_lists();
             writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), prm.output_interval)?;
             (solver, writer, prm.output_interval)
         }
@@ -172,19 +173,21 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         if let Err(e) = solver.advance() {
             // A guard stops every rank at once: the state it tripped on is kept for inspection.
             if e.is::<GuardStop>() {
+                solver.release_neighbour_lists();
                 let path = writer.guard_snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
                 return Err(e.context(format!("final snapshot {}", path.display())));
             }
             return Err(e);
         }
-        let comm = solver.domain.inner.comm();
         if solver.time >= next_output {
             next_output += prm.output_interval;
-            writer.snapshot(comm, &solver.p, solver.state(), next_output)?;
+            solver.release_neighbour_lists();
+            writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
         }
         let stop = stop::requested(&solver.domain, &opts.out);
         if stop.is_some() || (prm.checkpoint_steps > 0 && solver.step % prm.checkpoint_steps == 0) {
-            writer.checkpoint(comm, &solver.p, solver.state(), next_output, prm.keep_checkpoints)?;
+            solver.release_neighbour_lists();
+            writer.checkpoint(solver.domain.inner.comm(), &solver.p, solver.state(), next_output, prm.keep_checkpoints)?;
         }
         if let Some(reason) = stop {
             stopped_by = Some(reason.to_string());
@@ -203,6 +206,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     // The final snapshot, itself a restart point (to run on past the end); a stopped run has
     // just written its checkpoint.
     if stopped_by.is_none() {
+        solver.release_neighbour_lists();
         writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
     }
 

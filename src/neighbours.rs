@@ -159,6 +159,11 @@ impl Neighbours {
         nb
     }
 
+    /// Free every buffer; the next `rebuild` builds the lists in new ones.
+    pub fn release(&mut self) {
+        *self = Self::default();
+    }
+
     /// Whether the lists have been built.
     pub fn is_built(&self) -> bool {
         !self.pairs.start.is_empty()
@@ -215,59 +220,9 @@ impl Neighbours {
         if pos.is_empty() {
             return;
         }
-        let cell = |x: &Vector| cell_of(x, &origin, radius);
-        // The cells of the smallest and largest coordinates bound the grid (the cell index is
-        // monotonic in each coordinate). Plain comparisons (the positions are finite) take half
-        // the time of nalgebra's `inf`/`sup`.
-        let (mut least, mut most) = (Vector::repeat(f64::INFINITY), Vector::repeat(f64::NEG_INFINITY));
-        for x in pos {
-            for d in 0..DIM {
-                if x[d] < least[d] {
-                    least[d] = x[d];
-                }
-                if x[d] > most[d] {
-                    most[d] = x[d];
-                }
-            }
-        }
-        let (lo, hi) = (cell(&least), cell(&most));
-        let extent: [usize; DIM] = std::array::from_fn(|d| (hi[d] - lo[d] + 1) as usize);
-        // x varies fastest, so the cells of one stencil row are contiguous.
-        let linear = |c: &[i64; DIM]| -> usize {
-            let mut idx = 0usize;
-            for d in (0..DIM).rev() {
-                idx = idx * extent[d] + (c[d] - lo[d]) as usize;
-            }
-            idx
-        };
-        let ncells: usize = extent.iter().product();
-        // Counting sort by cell, then by global id inside each cell.
-        self.linear.clear();
-        self.linear.extend(pos.iter().map(|x| linear(&cell(x)) as u32));
-        // The particles are stored in cell order (`cell_order`, every few steps), so they come
-        // in runs of one cell: each run is counted and placed at once, rather than by one
-        // increment after another of the same counter, each waiting for the last.
-        self.cell_start.clear();
-        self.cell_start.resize(ncells + 1, 0);
-        for run in self.linear.chunk_by(|a, b| a == b) {
-            self.cell_start[run[0] as usize + 1] += run.len();
-        }
-        for k in 0..ncells {
-            self.cell_start[k + 1] += self.cell_start[k];
-        }
-        self.sorted.resize(pos.len(), 0);
-        self.fill.clear();
-        self.fill.extend_from_slice(&self.cell_start);
-        let mut first = 0;
-        for run in self.linear.chunk_by(|a, b| a == b) {
-            let at = &mut self.fill[run[0] as usize];
-            self.sorted[*at..*at + run.len()].iter_mut().zip(first as u32..).for_each(|(s, i)| *s = i);
-            *at += run.len();
-            first += run.len();
-        }
-        for k in 0..ncells {
-            self.sorted[self.cell_start[k]..self.cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
-        }
+        let grid = self.sort_by_cell(pos, gid, origin, radius);
+        let Grid { lo, hi, extent } = grid;
+        let ncells = grid.cells();
 
         for (d, c) in self.sorted_coords.iter_mut().enumerate() {
             c.clear();
@@ -296,7 +251,7 @@ impl Neighbours {
                 let mut last = first;
                 first[0] = (ci[0] - 1).max(lo[0]);
                 last[0] = (ci[0] + 1).min(hi[0]);
-                self.cell_start[linear(&first)]..self.cell_start[linear(&last) + 1]
+                self.cell_start[grid.linear(&first)]..self.cell_start[grid.linear(&last) + 1]
             });
             for row in members {
                 let i = self.sorted[row] as usize;
@@ -333,22 +288,97 @@ impl Neighbours {
         self.pairs.finish(kernel);
         self.walls.finish(kernel);
     }
+
+    /// Sort the particles by cell of the grid of edge `radius` fixed by `origin` (a counting
+    /// sort), then by global id inside each cell, into `sorted`, with each cell's range in
+    /// `cell_start`; the grid spans the particles' cells. `pos` must not be empty.
+    #[inline(always)]
+    fn sort_by_cell(&mut self, pos: &[Vector], gid: &[u64], origin: Vector, radius: f64) -> Grid {
+        let cell = |x: &Vector| cell_of(x, &origin, radius);
+        // The cells of the smallest and largest coordinates bound the grid (the cell index is
+        // monotonic in each coordinate). Plain comparisons (the positions are finite) take half
+        // the time of nalgebra's `inf`/`sup`.
+        let (mut least, mut most) = (Vector::repeat(f64::INFINITY), Vector::repeat(f64::NEG_INFINITY));
+        for x in pos {
+            for d in 0..DIM {
+                if x[d] < least[d] {
+                    least[d] = x[d];
+                }
+                if x[d] > most[d] {
+                    most[d] = x[d];
+                }
+            }
+        }
+        let (lo, hi) = (cell(&least), cell(&most));
+        let grid = Grid { lo, hi, extent: std::array::from_fn(|d| (hi[d] - lo[d] + 1) as usize) };
+        let ncells = grid.cells();
+        self.linear.clear();
+        self.linear.extend(pos.iter().map(|x| grid.linear(&cell(x)) as u32));
+        // The particles are stored in cell order (`cell_order`, every few steps), so they come
+        // in runs of one cell: each run is counted and placed at once, rather than by one
+        // increment after another of the same counter, each waiting for the last.
+        self.cell_start.clear();
+        self.cell_start.resize(ncells + 1, 0);
+        for run in self.linear.chunk_by(|a, b| a == b) {
+            self.cell_start[run[0] as usize + 1] += run.len();
+        }
+        for k in 0..ncells {
+            self.cell_start[k + 1] += self.cell_start[k];
+        }
+        self.sorted.resize(pos.len(), 0);
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.cell_start);
+        let mut first = 0;
+        for run in self.linear.chunk_by(|a, b| a == b) {
+            let at = &mut self.fill[run[0] as usize];
+            self.sorted[*at..*at + run.len()].iter_mut().zip(first as u32..).for_each(|(s, i)| *s = i);
+            *at += run.len();
+            first += run.len();
+        }
+        for k in 0..ncells {
+            self.sorted[self.cell_start[k]..self.cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
+        }
+        grid
+    }
+
+    /// A storage order for `pos` that follows the neighbour search: by cell of the grid
+    /// `build` uses (edge `radius`, fixed by `origin`; last dimension slowest, x fastest), then
+    /// by global id (new element k is old element `order[k]`). Particles stored in it visit
+    /// their neighbours' data nearly in memory order, and the search's own sort becomes a pass
+    /// over sorted input. Results do not depend on storage order. The order is the search's
+    /// own sort, in its buffers, so that no memory is taken for it while the neighbour lists
+    /// are held; it stands until the next search.
+    pub fn cell_order(&mut self, pos: &[Vector], gid: &[u64], origin: Vector, radius: f64) -> &[u32] {
+        self.sorted.clear();
+        if !pos.is_empty() {
+            self.sort_by_cell(pos, gid, origin, radius);
+        }
+        &self.sorted
+    }
 }
 
-/// A storage order for `pos` that follows the neighbour search: by cell of the grid `build`
-/// uses (edge `radius`, fixed by `origin`; last dimension slowest, x fastest), then by global
-/// id. Particles stored in it visit their neighbours' data nearly in memory order, and the
-/// search's own sort becomes a pass over sorted input. Results do not depend on storage order.
-pub fn cell_order(pos: &[Vector], gid: &[u64], origin: Vector, radius: f64) -> Vec<usize> {
-    let key = |k: usize| -> ([i64; DIM], u64) {
-        let mut c = cell_of(&pos[k], &origin, radius);
-        // Last dimension first, as in the linear cell index.
-        c.reverse();
-        (c, gid[k])
-    };
-    let mut keyed: Vec<(([i64; DIM], u64), usize)> = (0..pos.len()).map(|k| (key(k), k)).collect();
-    keyed.sort_unstable();
-    keyed.into_iter().map(|(_, k)| k).collect()
+/// The cells spanned by a rank's particles, `lo` to `hi` (inclusive) in each dimension, and
+/// their linear index (x fastest, so the cells of one stencil row are contiguous).
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    lo: [i64; DIM],
+    hi: [i64; DIM],
+    extent: [usize; DIM],
+}
+
+impl Grid {
+    fn cells(&self) -> usize {
+        self.extent.iter().product()
+    }
+
+    #[inline]
+    fn linear(&self, c: &[i64; DIM]) -> usize {
+        let mut idx = 0usize;
+        for d in (0..DIM).rev() {
+            idx = idx * self.extent[d] + (c[d] - self.lo[d]) as usize;
+        }
+        idx
+    }
 }
 
 /// The cell of `x` in the global grid of cells of edge `radius` from `origin`.
@@ -450,6 +480,27 @@ mod tests {
         }
         seen.sort();
         assert_eq!(seen, walls);
+    }
+
+    /// `cell_order` is the search's own order: particles stored in it are searched in storage
+    /// order, and its buffers serve the next search as before.
+    #[test]
+    fn cell_order_is_the_search_order() {
+        let (pos, gid, kind) = lattice();
+        let k = WendlandC2::new(0.13);
+        let origin = Vector::new(-1.0, -1.0);
+        let mut nb = Neighbours::default();
+        assert!(nb.cell_order(&[], &[], origin, k.support()).is_empty());
+        let order = nb.cell_order(&pos, &gid, origin, k.support()).to_vec();
+        fn permuted<T: Copy>(v: &[T], order: &[u32]) -> Vec<T> {
+            order.iter().map(|&k| v[k as usize]).collect()
+        }
+        let (pos, gid, kind) = (permuted(&pos, &order), permuted(&gid, &order), permuted(&kind, &order));
+        let n = pos.len();
+        nb.rebuild(&k, &pos, &gid, &kind, n, origin);
+        assert_eq!(nb.order(), (0..n as u32).collect::<Vec<_>>());
+        let fresh = Neighbours::build(&k, &pos, &gid, &kind, n, origin);
+        assert!((0..n).all(|row| nb.partners(row) == fresh.partners(row)));
     }
 
     #[test]

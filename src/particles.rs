@@ -123,12 +123,12 @@ pub struct Cycles {
 
 impl Cycles {
     /// The cycles of `order`, which must be a permutation of 0..order.len().
-    pub fn of(order: &[usize]) -> Self {
+    pub fn of(order: &[u32]) -> Self {
         assert!(u32::try_from(order.len()).is_ok(), "fewer than 2^32 particles on a rank");
         let mut done = vec![0u64; order.len().div_ceil(64)];
         let (mut walk, mut starts) = (Vec::new(), vec![0u32]);
         for first in 0..order.len() {
-            if done[first / 64] >> (first % 64) & 1 == 1 || order[first] == first {
+            if done[first / 64] >> (first % 64) & 1 == 1 || order[first] as usize == first {
                 continue;
             }
             let mut k = first;
@@ -136,7 +136,7 @@ impl Cycles {
                 assert!(done[k / 64] >> (k % 64) & 1 == 0, "the order is not a permutation: {k} comes twice");
                 done[k / 64] |= 1 << (k % 64);
                 walk.push(k as u32);
-                k = order[k];
+                k = order[k] as usize;
                 if k == first {
                     break;
                 }
@@ -435,7 +435,7 @@ impl Particles {
     }
 
     /// Reorder all particles (owned and halo alike): new k is old `order[k]`.
-    pub fn permute(&mut self, order: &[usize]) {
+    pub fn permute(&mut self, order: &[u32]) {
         assert_eq!(order.len(), self.len(), "a new place for every particle");
         let cycles = Cycles::of(order);
         for f in self.fields() {
@@ -487,17 +487,17 @@ mod tests {
             (seed >> 33) as usize
         };
         for n in [0, 1, 2, 63, 64, 65, 130, 1000] {
-            let mut shuffled: Vec<usize> = (0..n).collect();
+            let mut shuffled: Vec<u32> = (0..n as u32).collect();
             for k in (1..n).rev() {
                 shuffled.swap(k, next() % (k + 1));
             }
-            let rotated: Vec<usize> = (0..n).map(|k| (k + 1) % n.max(1)).collect();
-            let swapped: Vec<usize> = (0..n).map(|k| if k % 2 == 0 { (k + 1).min(n - 1) } else { k - 1 }).collect();
-            for order in [(0..n).collect(), shuffled, rotated, swapped] {
+            let rotated: Vec<u32> = (0..n).map(|k| ((k + 1) % n.max(1)) as u32).collect();
+            let swapped: Vec<u32> = (0..n).map(|k| (if k % 2 == 0 { (k + 1).min(n - 1) } else { k - 1 }) as u32).collect();
+            for order in [(0..n as u32).collect(), shuffled, rotated, swapped] {
                 let old: Vec<f64> = (0..n).map(|k| k as f64 * 0.5 - 3.0).collect();
                 let mut v = old.clone();
                 Cycles::of(&order).apply(&mut v);
-                assert_eq!(v, order.iter().map(|&k| old[k]).collect::<Vec<_>>(), "n = {n}, order {order:?}");
+                assert_eq!(v, order.iter().map(|&k| old[k as usize]).collect::<Vec<_>>(), "n = {n}, order {order:?}");
             }
         }
         // An order that is not a permutation stops at once, rather than walking for ever.

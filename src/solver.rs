@@ -252,8 +252,8 @@ impl<D: Domain> Solver<D> {
             if self.prm.flow && self.step % CELL_ORDER_STEPS == 0 {
                 let t = Instant::now();
                 self.p.drop_halo();
-                let order = crate::neighbours::cell_order(&self.p.pos, &self.p.gid, self.prm.origin(), self.prm.support);
-                self.p.permute(&order);
+                let order = self.nb.cell_order(&self.p.pos, &self.p.gid, self.prm.origin(), self.prm.support);
+                self.p.permute(order);
                 self.t_neighbours += t.elapsed();
             }
             let t = Instant::now();
@@ -275,6 +275,16 @@ impl<D: Domain> Solver<D> {
         self.report.wall_heat.iter_mut().for_each(|s| s.clear());
         self.t_exchange += self.pipeline.run(&mut self.p, &self.nb, &mut self.domain, &mut self.report, fixed);
         Ok(())
+    }
+
+    /// Free the neighbour lists while a snapshot or checkpoint is written, where the particles
+    /// move: the next step's search builds them anew before any use, and the writing's own
+    /// memory (HDF5's, the redistribution's buffers) then takes the place they held instead of
+    /// adding to the run's peak. Where the particles never move the lists are kept for good.
+    pub fn release_neighbour_lists(&mut self) {
+        if self.prm.flow {
+            self.nb.release();
+        }
     }
 
     /// The global time step from the four limits, and the global largest speed.
