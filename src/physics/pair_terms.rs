@@ -36,13 +36,14 @@ pub struct PairTerms {
 /// reused rather than allocated every step: the gathered records, each particle's mirrored
 /// walls within the support (`Conduction::mirrors_near`; zero without them), whether it is an
 /// owned fluid particle away from them, and the sums of the owned particles (all zero between
-/// evaluations).
+/// evaluations), those of artificial viscosity apart, and only where it is on.
 #[derive(Debug, Clone, Default)]
 pub struct PairScratch {
     gathered: Vec<Gathered>,
     mirror_mask: Vec<u8>,
     interior: Vec<bool>,
     sums: Vec<Sums>,
+    a_av: Vec<Vector>,
 }
 
 /// What a row's pass reads besides the sums.
@@ -69,8 +70,8 @@ const CONDUCTION: u8 = 16;
 
 /// Pair (i, j)'s parts of the terms (`PairTerms::parts`).
 struct Parts {
-    /// i's part of shifting, pressure and viscosity (its artificial viscosity and heat stay
-    /// zero: they are `a_av` and the conduction of the rows).
+    /// i's part of shifting, pressure and viscosity (its heat stays zero: that is the
+    /// conduction of the rows).
     of_i: Sums,
     /// j's part of shifting.
     grad_c_j: Vector,
@@ -97,41 +98,34 @@ macro_rules! with_term_set {
     };
 }
 
-/// A particle's sum of each term over its pairs (or one pair's part of them): grad C of
-/// shifting, m a of the pressure and viscous forces, a of artificial viscosity, m dU/dt of
-/// conduction.
+/// A particle's sum of each term over its pairs (or one pair's part of them) but artificial
+/// viscosity: grad C of shifting, m a of the pressure and viscous forces, m dU/dt of
+/// conduction. The sum of artificial viscosity, a, is kept apart (`PairScratch::a_av`), so that
+/// the cases without it, most of them, hold no place for it.
 #[derive(Debug, Clone, Copy, Default)]
 struct Sums {
     grad_c: Vector,
     a_p: Vector,
     a_v: Vector,
-    a_av: Vector,
     heat: f64,
 }
 
 impl Sums {
-    /// Add pair (i, j)'s parts `part` to i's sums, with the artificial viscosity `a_av` of an
-    /// approaching pair (conduction apart).
+    /// Add pair (i, j)'s parts `part` to i's sums (conduction apart).
     #[inline(always)]
-    fn add(&mut self, part: &Sums, a_av: Option<Vector>) {
+    fn add(&mut self, part: &Sums) {
         self.grad_c += part.grad_c;
         self.a_p += part.a_p;
         self.a_v += part.a_v;
-        if let Some(a) = a_av {
-            self.a_av += a;
-        }
     }
 
     /// Add pair (j, i)'s parts to j's sums from pair (i, j)'s: the negatives of the
     /// antisymmetric terms, and j's own shifting part `part.grad_c`.
     #[inline(always)]
-    fn add_as_partner(&mut self, part: &Sums, a_av: Option<Vector>) {
+    fn add_as_partner(&mut self, part: &Sums) {
         self.grad_c += part.grad_c;
         self.a_p -= part.a_p;
         self.a_v -= part.a_v;
-        if let Some(a) = a_av {
-            self.a_av -= a;
-        }
     }
 }
 
@@ -199,13 +193,14 @@ impl PairTerms {
     /// isothermal wall group's heat flow into the fluid to `wall_heat`.
     pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
         self.gather(p, scratch);
-        let PairScratch { gathered, mirror_mask, interior, sums } = scratch;
+        let PairScratch { gathered, mirror_mask, interior, sums, a_av } = scratch;
         // The sums are zero between evaluations (the last one took them), so only new places
         // need zeros.
         sums.resize(p.n_owned, Sums::default());
+        a_av.resize(if self.artificial_viscosity.is_some() { p.n_owned } else { 0 }, Vector::zeros());
         let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
         let view = PairInputs { gathered, mirror_mask, interior, kind, cond: conductivity.as_deref(), n_owned: *n_owned, e2: eta2(kernel.h()) };
-        self.sum_rows(&|r| kernel.w_and_f(r).1, nb, &view, sums, wall_heat);
+        self.sum_rows(&|r| kernel.w_and_f(r).1, nb, &view, sums, a_av, wall_heat);
         let kind = view.kind;
         for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
             let s = std::mem::take(&mut sums[i]);
@@ -220,7 +215,7 @@ impl PairTerms {
                     acc[i] += s.a_v / v.mass;
                 }
                 if self.artificial_viscosity.is_some() {
-                    acc[i] += s.a_av;
+                    acc[i] += std::mem::take(&mut a_av[i]);
                 }
             }
             if let Some(c) = &self.conduction {
@@ -232,14 +227,14 @@ impl PairTerms {
     /// Add every row's terms to the sums, row after row in the global order, in runs of interior
     /// rows and of the others, each in the pass compiled for the terms present; return how many
     /// rows the interior pass took. `kernel_f`: the kernel's F(r) (for conduction's mirror
-    /// pairs).
-    fn sum_rows(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, view: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
+    /// pairs); `a_av`: the sums of artificial viscosity (empty without it).
+    fn sum_rows(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, view: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
         let (rows, terms) = (nb.order().len(), self.present());
         let (mut row, mut interior) = (0, 0);
         while row < rows {
-            let end = with_term_set!(terms, T => self.rows::<T, true>(kernel_f, nb, row, view, sums, wall_heat));
+            let end = with_term_set!(terms, T => self.rows::<T, true>(kernel_f, nb, row, view, sums, a_av, wall_heat));
             interior += end - row;
-            row = with_term_set!(terms, T => self.rows::<T, false>(kernel_f, nb, end, view, sums, wall_heat));
+            row = with_term_set!(terms, T => self.rows::<T, false>(kernel_f, nb, end, view, sums, a_av, wall_heat));
         }
         interior
     }
@@ -284,15 +279,15 @@ impl PairTerms {
     /// set (not for each kernel: `kernel_f`, used only by the mirror pairs of conduction, is
     /// called through a pointer).
     #[allow(clippy::too_many_arguments)]
-    fn rows<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
+    fn rows<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
         // SAFETY: `isa()` takes only a set the CPU has.
         #[cfg(target_arch = "x86_64")]
         match crate::simd::isa() {
-            crate::simd::Isa::Avx512 => return unsafe { self.rows_avx512::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat) },
-            crate::simd::Isa::Avx2 => return unsafe { self.rows_avx2::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat) },
+            crate::simd::Isa::Avx512 => return unsafe { self.rows_avx512::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat) },
+            crate::simd::Isa::Avx2 => return unsafe { self.rows_avx2::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat) },
             crate::simd::Isa::Scalar => {}
         }
-        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat)
+        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
     }
 
     /// `rows_with` compiled for AVX-512, whose 32 vector registers hold the sums that otherwise
@@ -304,8 +299,8 @@ impl PairTerms {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn rows_avx512<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
-        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat)
+    unsafe fn rows_avx512<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
+        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
     }
 
     /// `rows_with` compiled for AVX2 (three-operand instructions, 256-bit vectors); bitwise the
@@ -316,17 +311,18 @@ impl PairTerms {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,popcnt")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn rows_avx2<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
-        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, wall_heat)
+    unsafe fn rows_avx2<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
+        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
     }
 
     /// The pass of `rows` itself.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn rows_with<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) -> usize {
+    fn rows_with<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
         // What makes the unchecked indexing of the interior rows sound: one sum per owned
         // particle, and a record for every particle (`gather`).
         assert!(sums.len() == v.n_owned && v.n_owned <= v.gathered.len(), "sums for the owned particles, records for all");
+        assert!(TERMS & ARTIFICIAL_VISCOSITY == 0 || a_av.len() == v.n_owned, "sums of artificial viscosity for the owned particles");
         // A term missing from `TERMS` would be left out without a word.
         debug_assert_eq!(TERMS, self.present(), "the pass for the terms present");
         for (row, &i) in nb.order().iter().enumerate().skip(first) {
@@ -334,19 +330,19 @@ impl PairTerms {
             if (v.interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize])) != INTERIOR {
                 return row;
             }
-            self.row::<TERMS, INTERIOR>(kernel_f, i, nb.row(row), v, sums, wall_heat);
+            self.row::<TERMS, INTERIOR>(kernel_f, i, nb.row(row), v, sums, a_av, wall_heat);
         }
         nb.order().len()
     }
 
     /// Add the terms `TERMS` of particle i's row `pairs` to i's sums (if i is an owned fluid
-    /// particle) and to each partner's (if it is one), with the wall heat and the mirror pairs
-    /// of conduction (`kernel_f`: the kernel's F(r)). `INTERIOR`: i and every partner are owned
+    /// particle) and to each partner's (if it is one), artificial viscosity to `a_av`, with the
+    /// wall heat and the mirror pairs of conduction (`kernel_f`: the kernel's F(r)). `INTERIOR`: i and every partner are owned
     /// fluid particles away from mirrored walls, so neither end needs a test and a partner's
     /// index needs no bounds check.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn row<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], wall_heat: &mut [ExactSum]) {
+    fn row<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) {
         let on = |bits: u8| TERMS & bits != 0;
         let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
         let is_target = |i: usize| INTERIOR || (i < v.n_owned && v.kind[i] == FLUID);
@@ -355,6 +351,7 @@ impl PairTerms {
         // i's sums so far (from the rows before) in registers while its row adds to them in
         // order; no other pair of the row touches them.
         let mut mine = if i_target { sums[i] } else { Sums::default() };
+        let mut mine_av = if i_target && on(ARTIFICIAL_VISCOSITY) { a_av[i] } else { Vector::zeros() };
         for Pair { j, w, f } in pairs {
             let j_target = is_target(j);
             if !i_target && !j_target {
@@ -363,10 +360,18 @@ impl PairTerms {
             let other = partner::<INTERIOR, _>(v.gathered, j);
             let parts = self.parts(on, me, other, w, f, v.e2);
             if i_target {
-                mine.add(&parts.of_i, parts.a_av);
+                mine.add(&parts.of_i);
             }
             if j_target {
-                partner_mut::<INTERIOR, _>(sums, j).add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i }, parts.a_av);
+                partner_mut::<INTERIOR, _>(sums, j).add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i });
+            }
+            if let Some(a) = parts.a_av {
+                if i_target {
+                    mine_av += a;
+                }
+                if j_target {
+                    *partner_mut::<INTERIOR, _>(a_av, j) -= a;
+                }
             }
             if let Some(c) = conduction {
                 let (k_ij, t_ij) = (c.k_ij(v.cond, i, j), me.t - other.t);
@@ -387,6 +392,9 @@ impl PairTerms {
         }
         if i_target {
             sums[i] = mine;
+            if on(ARTIFICIAL_VISCOSITY) {
+                a_av[i] = mine_av;
+            }
         }
     }
 
@@ -434,7 +442,8 @@ struct Gathered {
 /// Partner j's entry of `entries`, without a bounds check in an interior row (`UNCHECKED`).
 /// SAFETY of the unchecked form: an interior row's partners are owned particles (`gather`
 /// marks only those below `n_owned` interior), and `PairTerms::rows_with` asserts that the sums
-/// hold `n_owned` entries and the records at least that many.
+/// (those of artificial viscosity too, where it is on) hold `n_owned` entries and the records
+/// at least that many.
 #[inline(always)]
 fn partner<const UNCHECKED: bool, T>(entries: &[T], j: usize) -> &T {
     debug_assert!(j < entries.len());
@@ -536,8 +545,9 @@ mod tests {
             conduction: Some(Conduction::new(prm.mass, prm.k, prm.laplacian_scale, prm.h, prm.support, &prm.walls, prm.mirror_adiabatic)),
         };
         assert!(p.conductivity.is_some(), "a conductivity field");
-        let bits = |sums: &[Sums]| -> Vec<u64> {
-            sums.iter().flat_map(|s| [s.grad_c, s.a_p, s.a_v, s.a_av].into_iter().flat_map(|v| [v.x, v.y]).chain([s.heat])).map(f64::to_bits).collect()
+        let bits = |sums: &[Sums], a_av: &[Vector]| -> Vec<u64> {
+            let sums = sums.iter().flat_map(|s| [s.grad_c, s.a_p, s.a_v].into_iter().flat_map(|v| [v.x, v.y]).chain([s.heat]));
+            sums.chain(a_av.iter().flat_map(|a| [a.x, a.y])).map(f64::to_bits).collect()
         };
         for set in 0..32u8 {
             let on = |bit: u8| set & bit != 0;
@@ -561,27 +571,28 @@ mod tests {
                 e2: eta2(prm.h),
             };
             let groups = prm.walls.len();
-            let (mut sums, mut heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
+            let av_len = if on(ARTIFICIAL_VISCOSITY) { p.n_owned } else { 0 };
+            let (mut sums, mut a_av, mut heat) = (vec![Sums::default(); p.n_owned], vec![Vector::zeros(); av_len], vec![ExactSum::new(1.0); groups]);
             let kernel_f = |r: f64| kernel.w_and_f(r).1;
-            let taken = terms.sum_rows(&kernel_f, &nb, &view, &mut sums, &mut heat);
-            let (mut want, mut want_heat) = (vec![Sums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
+            let taken = terms.sum_rows(&kernel_f, &nb, &view, &mut sums, &mut a_av, &mut heat);
+            let (mut want, mut want_av, mut want_heat) = (vec![Sums::default(); p.n_owned], vec![Vector::zeros(); av_len], vec![ExactSum::new(1.0); groups]);
             for (row, &i) in nb.order().iter().enumerate() {
-                with_term_set!(set, T => terms.row::<T, false>(&kernel_f, i as usize, nb.row(row), &view, &mut want, &mut want_heat));
+                with_term_set!(set, T => terms.row::<T, false>(&kernel_f, i as usize, nb.row(row), &view, &mut want, &mut want_av, &mut want_heat));
             }
-            assert!(bits(&sums) == bits(&want), "term set {set:05b}: the sums differ");
+            assert!(bits(&sums, &a_av) == bits(&want, &want_av), "term set {set:05b}: the sums differ");
             assert!(heat.iter().zip(&want_heat).all(|(a, b)| a.raw() == b.raw()), "term set {set:05b}: the wall heat differs");
             // Each term present sums something, and each term absent nothing.
             let sum_of = |term: fn(&Sums) -> [f64; 2]| sums.iter().any(|s| term(s) != [0.0; 2]);
-            let fields: [(u8, fn(&Sums) -> [f64; 2]); 5] = [
+            let fields: [(u8, fn(&Sums) -> [f64; 2]); 4] = [
                 (SHIFTING, |s| [s.grad_c.x, s.grad_c.y]),
                 (PRESSURE, |s| [s.a_p.x, s.a_p.y]),
                 (VISCOUS, |s| [s.a_v.x, s.a_v.y]),
-                (ARTIFICIAL_VISCOSITY, |s| [s.a_av.x, s.a_av.y]),
                 (CONDUCTION, |s| [s.heat, 0.0]),
             ];
             for (bit, term) in fields {
                 assert_eq!(sum_of(term), on(bit), "term set {set:05b}, term {bit:05b}");
             }
+            assert_eq!(a_av.iter().any(|a| *a != Vector::zeros()), on(ARTIFICIAL_VISCOSITY), "term set {set:05b}, artificial viscosity");
             // The interior pass took part, and so did the general one.
             let rows = nb.order().len();
             assert!(taken > rows / 4 && taken < rows, "term set {set:05b}: the interior pass took {taken} of {rows} rows");
