@@ -17,7 +17,8 @@ use crate::simd::{self, Filter};
 
 /// The pairs, one row per particle in the global order, and the full neighbour lists of the
 /// owned wall particles, which besides their pairs gather one-sided sums over their fluid
-/// neighbours (the wall boundary condition). Rebuilding reuses every buffer.
+/// neighbours (the wall boundary condition). Rebuilding reuses every buffer (`release` frees
+/// them).
 #[derive(Debug, Clone, Default)]
 pub struct Neighbours {
     /// Row k: the partners after particle `sorted[k]`.
@@ -119,7 +120,8 @@ pub struct Pair {
 }
 
 impl Neighbours {
-    /// The particle of each row, in the global order.
+    /// The particle of each row, in the global order (after `cell_order`, that order of the
+    /// particles, with no rows until the next `rebuild`).
     #[inline]
     pub fn order(&self) -> &[u32] {
         &self.sorted
@@ -346,9 +348,12 @@ impl Neighbours {
     /// by global id (new element k is old element `order[k]`). Particles stored in it visit
     /// their neighbours' data nearly in memory order, and the search's own sort becomes a pass
     /// over sorted input. Results do not depend on storage order. The order is the search's
-    /// own sort, in its buffers, so that no memory is taken for it while the neighbour lists
-    /// are held; it stands until the next search.
+    /// own sort, in its buffers, so that no memory is taken for it while the lists are held;
+    /// the lists are dropped (no rows, `is_built` false) until the next `rebuild`.
     pub fn cell_order(&mut self, pos: &[Vector], gid: &[u64], origin: Vector, radius: f64) -> &[u32] {
+        self.pairs.start.clear();
+        self.walls.start.clear();
+        self.wall_rows.clear();
         self.sorted.clear();
         if !pos.is_empty() {
             self.sort_by_cell(pos, gid, origin, radius);
@@ -491,7 +496,9 @@ mod tests {
         let origin = Vector::new(-1.0, -1.0);
         let mut nb = Neighbours::default();
         assert!(nb.cell_order(&[], &[], origin, k.support()).is_empty());
+        let mut nb = Neighbours::build(&k, &pos, &gid, &kind, pos.len(), origin);
         let order = nb.cell_order(&pos, &gid, origin, k.support()).to_vec();
+        assert!(!nb.is_built(), "the lists are dropped with the search's buffers");
         fn permuted<T: Copy>(v: &[T], order: &[u32]) -> Vec<T> {
             order.iter().map(|&k| v[k as usize]).collect()
         }

@@ -204,6 +204,7 @@ impl PairTerms {
         let kind = view.kind;
         for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
             let s = std::mem::take(&mut sums[i]);
+            let a_av = if self.artificial_viscosity.is_some() { std::mem::take(&mut a_av[i]) } else { Vector::zeros() };
             if let Some(sh) = &self.shifting {
                 shift.as_mut().expect("shift field")[i] = sh.direction(s.grad_c);
             }
@@ -215,7 +216,7 @@ impl PairTerms {
                     acc[i] += s.a_v / v.mass;
                 }
                 if self.artificial_viscosity.is_some() {
-                    acc[i] += std::mem::take(&mut a_av[i]);
+                    acc[i] += a_av;
                 }
             }
             if let Some(c) = &self.conduction {
@@ -320,7 +321,8 @@ impl PairTerms {
     #[allow(clippy::too_many_arguments)]
     fn rows_with<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
         // What makes the unchecked indexing of the interior rows sound: one sum per owned
-        // particle, and a record for every particle (`gather`).
+        // particle (of artificial viscosity too, where it is on), and a record for every
+        // particle (`gather`).
         assert!(sums.len() == v.n_owned && v.n_owned <= v.gathered.len(), "sums for the owned particles, records for all");
         assert!(TERMS & ARTIFICIAL_VISCOSITY == 0 || a_av.len() == v.n_owned, "sums of artificial viscosity for the owned particles");
         // A term missing from `TERMS` would be left out without a word.
@@ -337,9 +339,9 @@ impl PairTerms {
 
     /// Add the terms `TERMS` of particle i's row `pairs` to i's sums (if i is an owned fluid
     /// particle) and to each partner's (if it is one), artificial viscosity to `a_av`, with the
-    /// wall heat and the mirror pairs of conduction (`kernel_f`: the kernel's F(r)). `INTERIOR`: i and every partner are owned
-    /// fluid particles away from mirrored walls, so neither end needs a test and a partner's
-    /// index needs no bounds check.
+    /// wall heat and the mirror pairs of conduction (`kernel_f`: the kernel's F(r)).
+    /// `INTERIOR`: i and every partner are owned fluid particles away from mirrored walls, so
+    /// neither end needs a test and a partner's index needs no bounds check.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn row<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) {
