@@ -93,3 +93,21 @@ fn every_instruction_set_gives_identical_snapshots() {
     assert!(dirs.len() >= 2 || cfg!(not(target_arch = "x86_64")), "only {sets:?} ran: this test needs an x86-64 CPU with AVX2");
     assert_identical(&dirs, &format!("instruction sets {sets:?}"));
 }
+
+/// Writing does not change a run. The seed cavity (moving particles: each write frees the
+/// neighbour lists, which the next step builds anew) and the conductivity-jump slab (particles
+/// at rest: the lists are kept for good), writing a snapshot every step and a checkpoint every
+/// 7 steps on 2 ranks, end bitwise where the same runs writing only their first and last
+/// snapshots do.
+#[test]
+fn writing_snapshots_and_checkpoints_does_not_change_a_run() {
+    for (tag, case_file, nx, steps) in [("cavity", "cavity_ra1e5_boussinesq.toml", 30, 300), ("slab", "slab_conduction_jump.toml", 40, 200)] {
+        let nx = format!("resolution.nx={nx}");
+        let quiet = on_ranks(&format!("write-none-{tag}"), case_file, &[&nx, "run.output_interval=1e30", "run.checkpoint_steps=0"], steps, &[2]);
+        let busy = on_ranks(&format!("write-every-{tag}"), case_file, &[&nx, "run.output_interval=1e-9", "run.checkpoint_steps=7"], steps, &[2]);
+        let taken = summary(&busy[0])["steps"].as_u64().unwrap();
+        assert!(taken > 100 && h5_files(&busy[0], "snap_").len() as u64 > taken / 2, "{tag}: a snapshot nearly every one of {taken} steps");
+        assert!(!h5_files(&busy[0], "checkpoint_").is_empty(), "{tag}: checkpoints written");
+        assert_identical(&[quiet[0].clone(), busy[0].clone()], &format!("{tag} with and without writing"));
+    }
+}
