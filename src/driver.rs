@@ -7,11 +7,11 @@ use crate::guards::GuardStop;
 use crate::math::{Vector, DIM};
 use crate::output::SnapshotWriter;
 use crate::params::Params;
-use crate::particles::{Field, FLUID};
+use crate::particles::{Field, Particles, FLUID};
 use crate::progress::Progress;
 use crate::{restart, stop};
 use crate::setup::{initial_particles_where, initial_x, particle_count};
-use crate::solver::Solver;
+use crate::solver::{Solver, SolverState};
 use anyhow::{Context, Result};
 use mpi::topology::{Communicator, SimpleCommunicator};
 use serde::Serialize;
@@ -151,8 +151,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         None => {
             let mut solver = Solver::new(prm.clone(), mine, domain)?;
             let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, Vec::new(), 0.0);
-            solver.release_neighbour_lists();
-            writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), prm.output_interval)?;
+            let (comm, p, state) = to_write(&mut solver);
+            writer.snapshot(comm, p, state, prm.output_interval)?;
             (solver, writer, prm.output_interval)
         }
         Some(state) => {
@@ -173,21 +173,21 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         if let Err(e) = solver.advance() {
             // A guard stops every rank at once: the state it tripped on is kept for inspection.
             if e.is::<GuardStop>() {
-                solver.release_neighbour_lists();
-                let path = writer.guard_snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
+                let (comm, p, state) = to_write(&mut solver);
+                let path = writer.guard_snapshot(comm, p, state, next_output)?;
                 return Err(e.context(format!("final snapshot {}", path.display())));
             }
             return Err(e);
         }
         if solver.time >= next_output {
             next_output += prm.output_interval;
-            solver.release_neighbour_lists();
-            writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
+            let (comm, p, state) = to_write(&mut solver);
+            writer.snapshot(comm, p, state, next_output)?;
         }
         let stop = stop::requested(&solver.domain, &opts.out);
         if stop.is_some() || (prm.checkpoint_steps > 0 && solver.step % prm.checkpoint_steps == 0) {
-            solver.release_neighbour_lists();
-            writer.checkpoint(solver.domain.inner.comm(), &solver.p, solver.state(), next_output, prm.keep_checkpoints)?;
+            let (comm, p, state) = to_write(&mut solver);
+            writer.checkpoint(comm, p, state, next_output, prm.keep_checkpoints)?;
         }
         if let Some(reason) = stop {
             stopped_by = Some(reason.to_string());
@@ -206,8 +206,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     // The final snapshot, itself a restart point (to run on past the end); a stopped run has
     // just written its checkpoint.
     if stopped_by.is_none() {
-        solver.release_neighbour_lists();
-        writer.snapshot(solver.domain.inner.comm(), &solver.p, solver.state(), next_output)?;
+        let (comm, p, state) = to_write(&mut solver);
+        writer.snapshot(comm, p, state, next_output)?;
     }
 
     // Centre-line maxima from the fluid particles near the centre lines (those the
@@ -286,6 +286,14 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         write_json(&opts.out.join("summary.json"), &summary)?;
     }
     Ok(summary)
+}
+
+/// What a snapshot or checkpoint writes (the communicator, the particles, the solver's state),
+/// with the neighbour lists freed first (`Solver::release_neighbour_lists`), so that every write
+/// takes the place they held rather than adding to the run's peak.
+fn to_write(solver: &mut Solver<MpiDomain>) -> (&SimpleCommunicator, &Particles, SolverState) {
+    solver.release_neighbour_lists();
+    (solver.domain.inner.comm(), &solver.p, solver.state())
 }
 
 /// Centre-line maxima, and the lid-driven comparison when the scene is one, from gathered
