@@ -14,9 +14,9 @@ def set_args(sets):
     return [x for s in sets for x in ("--set", s)]
 
 
-def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
-    """Run `case` with `--set` overrides `sets` into `out` on `ranks` ranks. Returns the summary,
-    or None when the run failed; a failure leaves failed.txt with the solver's message and is
+def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False, flags=()):
+    """Run `case` with `--set` overrides `sets` and the options `flags` into `out` on `ranks`
+    ranks. Returns the summary, or None when the run failed; a failure leaves failed.txt with the solver's message and is
     reused like a finished run unless `force`. An unfinished run with checkpoints continues from
     the newest usable snapshot or checkpoint (`--restart latest`) unless `force`. A run stopped
     before its end (a signal or a STOP file) is unfinished: this exits, naming it, and the same
@@ -30,7 +30,7 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False):
         elif failed.exists():
             return None
     cmd = ["mpirun", "--oversubscribe", "-n", str(ranks), binary, "run", str(case), "--out", str(out)]
-    cmd += set_args(sets)
+    cmd += set_args(sets) + list(flags)
     if not force and any(out.glob("checkpoint_*.h5")):
         cmd += ["--restart", "latest"]
     print(" ".join(cmd), flush=True)

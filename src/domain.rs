@@ -8,6 +8,8 @@ use crate::particles::{Field, Particles};
 use mpi::point_to_point::{Destination, Source};
 use mpi::topology::{Communicator, SimpleCommunicator};
 use mpi::collective::{CommunicatorCollectives, SystemOperation};
+use std::cell::Cell;
+use std::time::{Duration, Instant};
 
 /// What the solver needs from a decomposition.
 pub trait Domain {
@@ -128,6 +130,8 @@ pub struct MpiDomain {
     /// Where the halo received from left and right starts, and how many.
     recv: [(usize, usize); 2],
     halo_words: u64,
+    /// Wall time inside MPI calls since the start (`communication_time`).
+    in_mpi: Cell<Duration>,
 }
 
 const TAG_MIGRATE: i32 = 1;
@@ -149,7 +153,7 @@ impl MpiDomain {
                 width
             );
         }
-        Ok(Self { comm, rank, size, lo, hi, width, send: [Vec::new(), Vec::new()], recv: [(0, 0); 2], halo_words: 0 })
+        Ok(Self { comm, rank, size, lo, hi, width, send: [Vec::new(), Vec::new()], recv: [(0, 0); 2], halo_words: 0, in_mpi: Cell::default() })
     }
 
     /// Rank `rank`'s strip [lo, hi) between the boundaries `cuts` (the outer strips are open).
@@ -193,11 +197,26 @@ impl MpiDomain {
         ]
     }
 
+    /// Wall time this rank has spent inside MPI calls (migration, halo exchange and refresh,
+    /// reductions, gathers): the transfers, and the waiting for ranks that reach the call later.
+    /// A rank's compute time is its wall time less this.
+    pub fn communication_time(&self) -> Duration {
+        self.in_mpi.get()
+    }
+
+    /// Run the MPI call `f`, adding its wall time to `communication_time`.
+    fn in_mpi<T>(&self, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let r = f();
+        self.in_mpi.set(self.in_mpi.get() + t.elapsed());
+        r
+    }
+
     /// Send `out[side]` to the left/right neighbour and receive from both.
     fn swap(&self, out: &[Vec<f64>; 2], tag: i32) -> [Vec<f64>; 2] {
         let nbrs = self.neighbours();
         let mut got = [Vec::new(), Vec::new()];
-        mpi::request::scope(|scope| {
+        self.in_mpi(|| mpi::request::scope(|scope| {
             let mut reqs = Vec::new();
             for side in 0..2 {
                 if let Some(r) = nbrs[side] {
@@ -213,7 +232,7 @@ impl MpiDomain {
             for r in reqs {
                 r.wait();
             }
-        });
+        }));
         got
     }
 }
@@ -314,12 +333,12 @@ impl Domain for MpiDomain {
 
     fn min(&self, x: f64) -> f64 {
         let mut r = 0.0;
-        self.comm.all_reduce_into(&x, &mut r, SystemOperation::min());
+        self.in_mpi(|| self.comm.all_reduce_into(&x, &mut r, SystemOperation::min()));
         r
     }
     fn max(&self, x: f64) -> f64 {
         let mut r = 0.0;
-        self.comm.all_reduce_into(&x, &mut r, SystemOperation::max());
+        self.in_mpi(|| self.comm.all_reduce_into(&x, &mut r, SystemOperation::max()));
         r
     }
     fn sum_exact(&self, sums: &mut [ExactSum]) {
@@ -331,7 +350,7 @@ impl Domain for MpiDomain {
             [r as u64, (r >> 64) as u64]
         }).collect();
         let mut all = vec![0u64; mine.len() * self.size];
-        self.comm.all_gather_into(&mine[..], &mut all[..]);
+        self.in_mpi(|| self.comm.all_gather_into(&mine[..], &mut all[..]));
         for s in sums.iter_mut() {
             s.clear();
         }
@@ -344,7 +363,7 @@ impl Domain for MpiDomain {
     }
     fn sum_count(&self, x: u64) -> u64 {
         let mut r = 0u64;
-        self.comm.all_reduce_into(&x, &mut r, SystemOperation::sum());
+        self.in_mpi(|| self.comm.all_reduce_into(&x, &mut r, SystemOperation::sum()));
         r
     }
     fn gather_root(&self, words: &[f64]) -> Vec<f64> {
@@ -356,7 +375,7 @@ impl Domain for MpiDomain {
     }
     fn imbalance(&self, n_owned: usize) -> f64 {
         let mut counts = vec![0u64; self.size];
-        self.comm.all_gather_into(&(n_owned as u64), &mut counts[..]);
+        self.in_mpi(|| self.comm.all_gather_into(&(n_owned as u64), &mut counts[..]));
         let max = *counts.iter().max().expect("one rank at least") as f64;
         let mean = counts.iter().sum::<u64>() as f64 / self.size as f64;
         max / mean.max(1.0) - 1.0
@@ -384,7 +403,7 @@ impl Domain for MpiDomain {
         }
         let per = to.iter().map(|idx| p.records(idx, &fields)).collect();
         p.retain_owned(&keep);
-        p.push_packed(&all_to_all_words(&self.comm, per), &fields);
+        p.push_packed(&self.in_mpi(|| all_to_all_words(&self.comm, per)), &fields);
         p.n_owned = p.len();
         self.lo = if self.rank == 0 { f64::NEG_INFINITY } else { cuts[self.rank - 1] };
         self.hi = if self.rank + 1 == self.size { f64::INFINITY } else { cuts[self.rank] };
@@ -396,11 +415,11 @@ impl MpiDomain {
     /// Every rank's `words`, concatenated in rank order, on every rank.
     fn gather_all(&self, words: &[f64]) -> Vec<f64> {
         let mut counts = vec![0i32; self.size];
-        self.comm.all_gather_into(&(words.len() as i32), &mut counts[..]);
+        self.in_mpi(|| self.comm.all_gather_into(&(words.len() as i32), &mut counts[..]));
         let displs = displacements(&counts);
         let mut all = vec![0.0; counts.iter().sum::<i32>() as usize];
         let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
-        self.comm.all_gather_varcount_into(words, &mut part);
+        self.in_mpi(|| self.comm.all_gather_varcount_into(words, &mut part));
         all
     }
 }

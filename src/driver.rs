@@ -58,6 +58,12 @@ pub struct Summary {
     pub velocity_unit: f64,
     /// Fluid particles x steps of this invocation / wall seconds of its time loop.
     pub particle_updates_per_second: f64,
+    /// Wall seconds of this invocation's time loop, on rank 0.
+    pub loop_seconds: f64,
+    /// Wall seconds of the time loop each rank spent inside MPI calls, in rank order (on rank
+    /// 0): the transfers, and the waiting for ranks that arrive later. A rank's compute time is
+    /// `loop_seconds` less its entry.
+    pub communication_seconds: Vec<f64>,
     /// The instruction set the search and the pair terms ran in (`simd::Isa`, on rank 0).
     pub simd: &'static str,
     /// de Vahl Davis's values for this Ra, if tabulated.
@@ -106,6 +112,8 @@ pub struct RunOptions {
     pub max_steps: Option<u64>,
     /// Continue from this snapshot or checkpoint; `latest`: the newest usable one in `out`.
     pub restart: Option<String>,
+    /// Write `timing.csv`: each step's wall time and time in communication, on every rank.
+    pub timing: bool,
 }
 
 /// Run a case on the ranks of `comm`.
@@ -167,9 +175,13 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
     let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
     let (start, first_step, ticks_start) = (Instant::now(), solver.step, machine_cpu_ticks());
+    let comm_start = solver.domain.inner.communication_time();
+    // With `opts.timing`: each step's wall seconds and seconds in MPI calls on this rank.
+    let mut step_timing: Vec<f64> = Vec::new();
     let mut steady = solver.is_steady();
     let mut stopped_by = None;
     while solver.time < prm.end_time && solver.step < max_steps && !(steady && prm.stop_at_steady) {
+        let (step_start, step_comm) = (Instant::now(), solver.domain.inner.communication_time());
         if let Err(e) = solver.advance() {
             // A guard stops every rank at once: the state it tripped on is kept for inspection.
             if e.is::<GuardStop>() {
@@ -189,6 +201,9 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
             let (comm, p, state) = to_write(&mut solver);
             writer.checkpoint(comm, p, state, next_output, prm.keep_checkpoints)?;
         }
+        if opts.timing {
+            step_timing.extend([step_start.elapsed().as_secs_f64(), (solver.domain.inner.communication_time() - step_comm).as_secs_f64()]);
+        }
         if let Some(reason) = stop {
             stopped_by = Some(reason.to_string());
             break;
@@ -198,6 +213,13 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         progress.update(solver.step, solver.time, solver.dt, nu);
     }
     let loop_seconds = start.elapsed().as_secs_f64();
+    let communication_seconds = solver.domain.gather_root(&[(solver.domain.inner.communication_time() - comm_start).as_secs_f64()]);
+    if opts.timing {
+        let gathered = solver.domain.gather_root(&step_timing);
+        if rank == 0 {
+            write_timing(&opts.out.join("timing.csv"), first_step, size, &gathered)?;
+        }
+    }
     let cpu_steal_fraction = match (ticks_start, machine_cpu_ticks()) {
         (Some((s0, t0)), Some((s1, t1))) if t1 > t0 => Some((s1 - s0) as f64 / (t1 - t0) as f64),
         _ => None,
@@ -267,6 +289,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         x_v_max: maxima.x_v_max / prm.length,
         velocity_unit: 1.0 / unit_v,
         particle_updates_per_second: fluid as f64 * (solver.step - first_step) as f64 / loop_seconds.max(1e-9),
+        loop_seconds,
+        communication_seconds,
         simd: crate::simd::isa().name(),
         reference: reference_for(prm.rayleigh, prm.prandtl),
         lid_driven,
@@ -334,6 +358,21 @@ fn machine_cpu_ticks() -> Option<(u64, u64)> {
     Some((*ticks.get(7)?, ticks.iter().sum()))
 }
 
+/// `timing.csv` from every rank's (step seconds, communication seconds) per step, gathered in
+/// rank order: a row a step, numbered from `first_step + 1`, with the two columns of each rank.
+fn write_timing(path: &Path, first_step: u64, ranks: usize, gathered: &[f64]) -> Result<()> {
+    let steps = gathered.len() / (2 * ranks);
+    let mut csv = String::from("step");
+    (0..ranks).for_each(|r| csv += &format!(",seconds_rank{r},communication_rank{r}"));
+    csv += "\n";
+    for k in 0..steps {
+        csv += &(first_step + 1 + k as u64).to_string();
+        (0..ranks).for_each(|r| csv += &format!(",{:.9},{:.9}", gathered[2 * (r * steps + k)], gathered[2 * (r * steps + k) + 1]));
+        csv += "\n";
+    }
+    std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
+}
+
 fn write_json(path: &Path, s: &Summary) -> Result<()> {
     let tmp = path.with_extension("json.tmp");
     std::fs::write(&tmp, serde_json::to_string_pretty(s)?).with_context(|| format!("writing {}", tmp.display()))?;
@@ -357,6 +396,10 @@ pub fn report(s: &Summary) -> String {
         s.steps, s.time, s.wall_seconds, s.ranks, s.particles, s.steady
     );
     out += &stage_shares(s);
+    if s.ranks > 1 {
+        let shares: Vec<String> = s.communication_seconds.iter().enumerate().map(|(r, c)| format!("rank {r} {:.1}%", 100.0 * c / s.loop_seconds.max(1e-9))).collect();
+        out += &format!("time loop in MPI calls (transfers and waiting): {}\n", shares.join(", "));
+    }
     if let Some(why) = &s.stopped_by {
         out += &format!("stopped by {why} after step {}: a checkpoint was written; continue with --restart latest\n", s.steps);
     }

@@ -34,6 +34,9 @@ enum Command {
         /// the output folder. The case must match the file's in every key outside [run].
         #[arg(long, value_name = "FILE|latest")]
         restart: Option<String>,
+        /// Write timing.csv: each step's wall time and time in communication, on every rank.
+        #[arg(long)]
+        timing: bool,
     },
     /// Validate a case and print the derived parameters without running.
     Check {
@@ -97,7 +100,7 @@ fn main() {
                 std::process::exit(2);
             }
         },
-        Command::Run { case, out, max_steps, sets, restart } => {
+        Command::Run { case, out, max_steps, sets, restart, timing } => {
             map_large_buffers_alone();
             let universe = mpi::initialize().expect("MPI initialises once");
             install_abort_hook();
@@ -105,7 +108,7 @@ fn main() {
             let world = universe.world();
             let rank = world.rank();
             let result = thermosph::simd::init().and_then(|_| load(&case, &sets)).and_then(|(_, prm, text, _)| {
-                driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps, restart })
+                driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps, restart, timing })
             });
             match result {
                 Ok(s) => {

@@ -198,6 +198,42 @@ fn snapshots_read_back_with_the_values_written() {
     assert_eq!(later.attr("step").unwrap().read_scalar::<u64>().unwrap(), 3);
 }
 
+/// `--timing` writes a row for every step of the loop, numbered on from the step the run
+/// starts at, whose per-rank seconds in MPI calls add up to the summary's
+/// `communication_seconds`; no step spends more in MPI calls than its wall time, and rank 0's
+/// steps together no more than its loop.
+#[test]
+fn the_timing_log_has_every_step_and_adds_up_to_the_summary() {
+    let case = root().join("cases/cavity_ra1e5_boussinesq.toml");
+    let dir = tmp("timing");
+    let d = dir.to_str().unwrap();
+    let args = ["run", case.to_str().unwrap(), "--out", d, "--set", "resolution.nx=24", "--set", "run.checkpoint_steps=7", "--timing"];
+    mpirun_ok(2, &[&args[..], &["--max-steps", "20"]].concat());
+    let first = std::fs::read_to_string(dir.join("timing.csv")).unwrap();
+    mpirun_ok(2, &[&args[..], &["--max-steps", "30", "--restart", "latest"]].concat());
+    let again = std::fs::read_to_string(dir.join("timing.csv")).unwrap();
+    let s = summary(&dir);
+    let loop_seconds = s["loop_seconds"].as_f64().unwrap();
+    let comm: Vec<f64> = s["communication_seconds"].as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect();
+    assert_eq!(comm.len(), 2, "{comm:?}");
+    for (text, steps) in [(&first, 1..=20), (&again, 21..=30)] {
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some("step,seconds_rank0,communication_rank0,seconds_rank1,communication_rank1"));
+        let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+        assert_eq!(rows.iter().map(|r| r[0] as u64).collect::<Vec<_>>(), steps.collect::<Vec<_>>());
+        for r in &rows {
+            assert!((0.0 <= r[2] && r[2] <= r[1]) && (0.0 <= r[4] && r[4] <= r[3]), "{r:?}");
+        }
+        if text == &again {
+            for rank in 0..2 {
+                let (sum_comm, sum_steps) = rows.iter().fold((0.0, 0.0), |(c, t), r| (c + r[2 + 2 * rank], t + r[1 + 2 * rank]));
+                assert!((sum_comm - comm[rank]).abs() < 1e-6, "rank {rank}: the steps' {sum_comm} s in MPI calls against the summary's {}", comm[rank]);
+                assert!(rank > 0 || sum_steps <= loop_seconds + 1e-6, "the steps' {sum_steps} s against a loop of {loop_seconds} s");
+            }
+        }
+    }
+}
+
 /// An isothermal scene's snapshots hold no temperature or energy datasets, and a conduction
 /// scene's no pressure and no velocity.
 #[test]
