@@ -130,8 +130,8 @@ pub struct MpiDomain {
     /// Where the halo received from left and right starts, and how many.
     recv: [(usize, usize); 2],
     halo_words: u64,
-    /// Wall time inside MPI calls since the start (`communication_time`).
-    in_mpi: Cell<Duration>,
+    /// Wall time inside this domain's MPI calls since the start (`communication_time`).
+    mpi_time: Cell<Duration>,
 }
 
 const TAG_MIGRATE: i32 = 1;
@@ -153,7 +153,7 @@ impl MpiDomain {
                 width
             );
         }
-        Ok(Self { comm, rank, size, lo, hi, width, send: [Vec::new(), Vec::new()], recv: [(0, 0); 2], halo_words: 0, in_mpi: Cell::default() })
+        Ok(Self { comm, rank, size, lo, hi, width, send: [Vec::new(), Vec::new()], recv: [(0, 0); 2], halo_words: 0, mpi_time: Cell::default() })
     }
 
     /// Rank `rank`'s strip [lo, hi) between the boundaries `cuts` (the outer strips are open).
@@ -197,18 +197,19 @@ impl MpiDomain {
         ]
     }
 
-    /// Wall time this rank has spent inside MPI calls (migration, halo exchange and refresh,
-    /// reductions, gathers): the transfers, and the waiting for ranks that reach the call later.
-    /// A rank's compute time is its wall time less this.
+    /// Wall time this rank has spent inside the domain's MPI calls (migration, halo exchange
+    /// and refresh, reductions, gathers, re-cuts): the transfers, and the waiting for ranks that
+    /// reach the call later. The collective writes of snapshots and checkpoints do not go
+    /// through the domain and are not in it.
     pub fn communication_time(&self) -> Duration {
-        self.in_mpi.get()
+        self.mpi_time.get()
     }
 
     /// Run the MPI call `f`, adding its wall time to `communication_time`.
     fn in_mpi<T>(&self, f: impl FnOnce() -> T) -> T {
         let t = Instant::now();
         let r = f();
-        self.in_mpi.set(self.in_mpi.get() + t.elapsed());
+        self.mpi_time.set(self.mpi_time.get() + t.elapsed());
         r
     }
 

@@ -60,9 +60,10 @@ pub struct Summary {
     pub particle_updates_per_second: f64,
     /// Wall seconds of this invocation's time loop, on rank 0.
     pub loop_seconds: f64,
-    /// Wall seconds of the time loop each rank spent inside MPI calls, in rank order (on rank
-    /// 0): the transfers, and the waiting for ranks that arrive later. A rank's compute time is
-    /// `loop_seconds` less its entry.
+    /// Wall seconds of the time loop each rank spent inside the decomposition's MPI calls
+    /// (`MpiDomain::communication_time`: migration, halo exchange and refresh, reductions), in
+    /// rank order (on rank 0): the transfers, and the waiting for ranks that arrive later. The
+    /// writing of snapshots and checkpoints is not in it.
     pub communication_seconds: Vec<f64>,
     /// The instruction set the search and the pair terms ran in (`simd::Isa`, on rank 0).
     pub simd: &'static str,
@@ -112,7 +113,8 @@ pub struct RunOptions {
     pub max_steps: Option<u64>,
     /// Continue from this snapshot or checkpoint; `latest`: the newest usable one in `out`.
     pub restart: Option<String>,
-    /// Write `timing.csv`: each step's wall time and time in communication, on every rank.
+    /// Write `timing.csv`: each step's wall time and time in the decomposition's MPI calls, on
+    /// every rank.
     pub timing: bool,
 }
 
@@ -176,12 +178,13 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
     let (start, first_step, ticks_start) = (Instant::now(), solver.step, machine_cpu_ticks());
     let comm_start = solver.domain.inner.communication_time();
-    // With `opts.timing`: each step's wall seconds and seconds in MPI calls on this rank.
+    // With `opts.timing`: each step's wall seconds and seconds in the domain's MPI calls on
+    // this rank.
     let mut step_timing: Vec<f64> = Vec::new();
     let mut steady = solver.is_steady();
     let mut stopped_by = None;
     while solver.time < prm.end_time && solver.step < max_steps && !(steady && prm.stop_at_steady) {
-        let (step_start, step_comm) = (Instant::now(), solver.domain.inner.communication_time());
+        let (step_start, comm_at_step_start) = (Instant::now(), solver.domain.inner.communication_time());
         if let Err(e) = solver.advance() {
             // A guard stops every rank at once: the state it tripped on is kept for inspection.
             if e.is::<GuardStop>() {
@@ -202,7 +205,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
             writer.checkpoint(comm, p, state, next_output, prm.keep_checkpoints)?;
         }
         if opts.timing {
-            step_timing.extend([step_start.elapsed().as_secs_f64(), (solver.domain.inner.communication_time() - step_comm).as_secs_f64()]);
+            step_timing.extend([step_start.elapsed().as_secs_f64(), (solver.domain.inner.communication_time() - comm_at_step_start).as_secs_f64()]);
         }
         if let Some(reason) = stop {
             stopped_by = Some(reason.to_string());
@@ -362,6 +365,7 @@ fn machine_cpu_ticks() -> Option<(u64, u64)> {
 /// rank order: a row a step, numbered from `first_step + 1`, with the two columns of each rank.
 fn write_timing(path: &Path, first_step: u64, ranks: usize, gathered: &[f64]) -> Result<()> {
     let steps = gathered.len() / (2 * ranks);
+    assert_eq!(gathered.len(), 2 * ranks * steps, "every rank times the same steps");
     let mut csv = String::from("step");
     (0..ranks).for_each(|r| csv += &format!(",seconds_rank{r},communication_rank{r}"));
     csv += "\n";
@@ -398,7 +402,7 @@ pub fn report(s: &Summary) -> String {
     out += &stage_shares(s);
     if s.ranks > 1 {
         let shares: Vec<String> = s.communication_seconds.iter().enumerate().map(|(r, c)| format!("rank {r} {:.1}%", 100.0 * c / s.loop_seconds.max(1e-9))).collect();
-        out += &format!("time loop in MPI calls (transfers and waiting): {}\n", shares.join(", "));
+        out += &format!("time loop in the decomposition's MPI calls (transfers and waiting): {}\n", shares.join(", "));
     }
     if let Some(why) = &s.stopped_by {
         out += &format!("stopped by {why} after step {}: a checkpoint was written; continue with --restart latest\n", s.steps);

@@ -34,7 +34,8 @@ enum Command {
         /// the output folder. The case must match the file's in every key outside [run].
         #[arg(long, value_name = "FILE|latest")]
         restart: Option<String>,
-        /// Write timing.csv: each step's wall time and time in communication, on every rank.
+        /// Write timing.csv: each step's wall time and time in the decomposition's MPI calls
+        /// (halo exchange and refresh, migration, reductions), on every rank.
         #[arg(long)]
         timing: bool,
     },
