@@ -88,6 +88,11 @@ pub struct Summary {
     /// on rank 0's node (Linux /proc/stat; null where unknown or the loop took less than a
     /// clock tick). Timings with a large share are not those of an idle machine.
     pub cpu_steal_fraction: Option<f64>,
+    /// Share of the time loop each rank's main thread was ready to run but waiting for a CPU
+    /// that other threads or processes held, in rank order (on rank 0; Linux
+    /// /proc/thread-self/schedstat; empty where unknown). Waiting at the halo refreshes and
+    /// reductions with a small share here is the ranks' cores running at different speeds.
+    pub run_queue_fraction: Vec<f64>,
     /// Largest load imbalance at a load check, (max/mean - 1) of owned particles.
     pub max_load_imbalance: f64,
     /// Times the strips were re-cut.
@@ -176,7 +181,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     };
     let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
     let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
-    let (start, first_step, ticks_start) = (Instant::now(), solver.step, machine_cpu_ticks());
+    let (start, first_step, ticks_start, queued_start) = (Instant::now(), solver.step, machine_cpu_ticks(), run_queue_seconds());
     let comm_start = solver.domain.inner.communication_time();
     // With `opts.timing`: each step's wall seconds and seconds in the domain's MPI calls on
     // this rank.
@@ -217,6 +222,12 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     }
     let loop_seconds = start.elapsed().as_secs_f64();
     let communication_seconds = solver.domain.gather_root(&[(solver.domain.inner.communication_time() - comm_start).as_secs_f64()]);
+    let queued = match (queued_start, run_queue_seconds()) {
+        (Some(a), Some(b)) => (b - a) / loop_seconds.max(1e-9),
+        _ => f64::NAN,
+    };
+    let run_queue_fraction: Vec<f64> = solver.domain.gather_root(&[queued]);
+    let run_queue_fraction = if run_queue_fraction.iter().all(|q| q.is_finite()) { run_queue_fraction } else { Vec::new() };
     if opts.timing {
         let gathered = solver.domain.gather_root(&step_timing);
         if rank == 0 {
@@ -302,6 +313,7 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         peak_memory_bytes: solver.domain.sum_count(status_bytes("VmHWM")),
         library_memory_bytes: solver.domain.sum_count(status_bytes("RssFile")),
         cpu_steal_fraction,
+        run_queue_fraction,
         max_load_imbalance: solver.max_imbalance,
         rebalances: solver.rebalances,
         energy_budget: solver.energy_budget(),
@@ -377,6 +389,13 @@ fn write_timing(path: &Path, first_step: u64, ranks: usize, gathered: &[f64]) ->
     std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
 }
 
+/// The seconds this thread has waited, ready to run, for a CPU (the second field of Linux
+/// /proc/thread-self/schedstat, in ns); None where unknown.
+fn run_queue_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    Some(stat.split_whitespace().nth(1)?.parse::<u64>().ok()? as f64 * 1e-9)
+}
+
 fn write_json(path: &Path, s: &Summary) -> Result<()> {
     let tmp = path.with_extension("json.tmp");
     std::fs::write(&tmp, serde_json::to_string_pretty(s)?).with_context(|| format!("writing {}", tmp.display()))?;
@@ -403,6 +422,10 @@ pub fn report(s: &Summary) -> String {
     if s.ranks > 1 {
         let shares: Vec<String> = s.communication_seconds.iter().enumerate().map(|(r, c)| format!("rank {r} {:.1}%", 100.0 * c / s.loop_seconds.max(1e-9))).collect();
         out += &format!("time loop in the decomposition's MPI calls (transfers and waiting): {}\n", shares.join(", "));
+        if !s.run_queue_fraction.is_empty() {
+            let queued: Vec<String> = s.run_queue_fraction.iter().enumerate().map(|(r, q)| format!("rank {r} {:.1}%", 100.0 * q)).collect();
+            out += &format!("time loop waiting for a CPU held by other threads: {}\n", queued.join(", "));
+        }
     }
     if let Some(why) = &s.stopped_by {
         out += &format!("stopped by {why} after step {}: a checkpoint was written; continue with --restart latest\n", s.steps);

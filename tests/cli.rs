@@ -201,7 +201,8 @@ fn snapshots_read_back_with_the_values_written() {
 /// `--timing` writes a row for every step of the loop, numbered on from the step the run
 /// starts at, whose per-rank seconds in MPI calls add up to the summary's
 /// `communication_seconds`; no step spends more in MPI calls than its wall time, and rank 0's
-/// steps together no more than its loop.
+/// steps together no more than its loop. Each rank reports its share of the loop spent waiting
+/// for a CPU.
 #[test]
 fn the_timing_log_has_every_step_and_adds_up_to_the_summary() {
     let case = root().join("cases/cavity_ra1e5_boussinesq.toml");
@@ -216,6 +217,8 @@ fn the_timing_log_has_every_step_and_adds_up_to_the_summary() {
     let loop_seconds = s["loop_seconds"].as_f64().unwrap();
     let comm: Vec<f64> = s["communication_seconds"].as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect();
     assert_eq!(comm.len(), 2, "{comm:?}");
+    let queued = s["run_queue_fraction"].as_array().unwrap();
+    assert!(queued.len() == 2 && queued.iter().all(|q| (0.0..=1.0).contains(&q.as_f64().unwrap())), "run_queue_fraction {queued:?}");
     for (text, steps) in [(&first, 1..=20), (&again, 21..=30)] {
         let mut lines = text.lines();
         assert_eq!(lines.next(), Some("step,seconds_rank0,communication_rank0,seconds_rank1,communication_rank1"));
