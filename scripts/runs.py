@@ -52,6 +52,15 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False, flags=()):
     return json.loads(summary.read_text())
 
 
+def mpi_percent(s):
+    """The share of a multi-rank run's time loop its ranks spent in the decomposition's MPI calls,
+    transfers and waiting (the mean over ranks of summary `s`'s `communication_seconds` over
+    `loop_seconds`, in %), or "" for one rank or an older summary."""
+    if s["ranks"] < 2 or "communication_seconds" not in s:
+        return ""
+    return round(100 * sum(s["communication_seconds"]) / len(s["communication_seconds"]) / s["loop_seconds"], 1)
+
+
 def stopped_by(summary):
     """What stopped the run of `summary` (summary.json) before its end, or None."""
     return summary.exists() and json.loads(summary.read_text()).get("stopped_by")

@@ -5,11 +5,12 @@ plot: every SWEEPDIR/<mode>_r<ranks>/summary.json.
     python3 scripts/scaling_table.py SWEEPDIR [--out SWEEPDIR]
 
 Efficiency against the smallest rank count of each mode: strong, t(r0) r0 / (t(r) r) with t the
-wall time per step; weak, t(r0) / t(r). Writes OUT/scaling.csv, OUT/scaling.md, OUT/scaling.png.
+wall time per step; weak, t(r0) / t(r). `mpi_%`: the share of the time loop the ranks spent in
+the decomposition's MPI calls, transfers and waiting (mean over ranks; see scripts/waits). Writes OUT/scaling.csv, OUT/scaling.md, OUT/scaling.png.
 """
 import argparse, json, pathlib, re
 
-from runs import write_table
+from runs import mpi_percent, write_table
 
 
 def main():
@@ -35,7 +36,8 @@ def main():
             eff = t0 * r0 / (t * r) if mode == "strong" else t0 / t
             rows.append({"mode": mode, "ranks": r, "particles": s["particles"], "steps": s["steps"],
                          "seconds_per_step": f"{t:.4e}", "updates_per_s": f"{s['particle_updates_per_second']:.3e}",
-                         "efficiency": round(eff, 3), "halo_kB_per_step": round(s["halo_bytes_per_step"] / 1e3, 1)})
+                         "efficiency": round(eff, 3), "mpi_%": mpi_percent(s),
+                         "halo_kB_per_step": round(s["halo_bytes_per_step"] / 1e3, 1)})
     out = pathlib.Path(a.out or sweep)
     write_table(rows, out, "scaling")
     import matplotlib
