@@ -90,8 +90,9 @@ pub struct Summary {
     pub cpu_steal_fraction: Option<f64>,
     /// Share of the time loop each rank's main thread was ready to run but waiting for a CPU
     /// that other threads or processes held, in rank order (on rank 0; Linux
-    /// /proc/thread-self/schedstat; empty where unknown). Waiting at the halo refreshes and
-    /// reductions with a small share here is the ranks' cores running at different speeds.
+    /// /proc/thread-self/schedstat; empty where unknown). With a small share, waiting in MPI
+    /// calls is not the guest's scheduler holding a rank off its CPU; what a hypervisor takes
+    /// from a virtual CPU does not show here.
     pub run_queue_fraction: Vec<f64>,
     /// Largest load imbalance at a load check, (max/mean - 1) of owned particles.
     pub max_load_imbalance: f64,
@@ -220,9 +221,9 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         let nu = solver.windows.last().map(|w| 0.5 * (w.nu_hot + w.nu_cold));
         progress.update(solver.step, solver.time, solver.dt, nu);
     }
-    let loop_seconds = start.elapsed().as_secs_f64();
+    let (loop_seconds, queued_end) = (start.elapsed().as_secs_f64(), run_queue_seconds());
     let communication_seconds = solver.domain.gather_root(&[(solver.domain.inner.communication_time() - comm_start).as_secs_f64()]);
-    let queued = match (queued_start, run_queue_seconds()) {
+    let queued = match (queued_start, queued_end) {
         (Some(a), Some(b)) => (b - a) / loop_seconds.max(1e-9),
         _ => f64::NAN,
     };
@@ -424,7 +425,7 @@ pub fn report(s: &Summary) -> String {
         out += &format!("time loop in the decomposition's MPI calls (transfers and waiting): {}\n", shares.join(", "));
         if !s.run_queue_fraction.is_empty() {
             let queued: Vec<String> = s.run_queue_fraction.iter().enumerate().map(|(r, q)| format!("rank {r} {:.1}%", 100.0 * q)).collect();
-            out += &format!("time loop waiting for a CPU held by other threads: {}\n", queued.join(", "));
+            out += &format!("time loop waiting for a CPU held by other threads or processes: {}\n", queued.join(", "));
         }
     }
     if let Some(why) = &s.stopped_by {
