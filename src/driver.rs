@@ -222,12 +222,14 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         progress.update(solver.step, solver.time, solver.dt, nu);
     }
     let (loop_seconds, queued_end) = (start.elapsed().as_secs_f64(), run_queue_seconds());
-    let communication_seconds = solver.domain.gather_root(&[(solver.domain.inner.communication_time() - comm_start).as_secs_f64()]);
     let queued = match (queued_start, queued_end) {
         (Some(a), Some(b)) => (b - a) / loop_seconds.max(1e-9),
         _ => f64::NAN,
     };
-    let run_queue_fraction: Vec<f64> = solver.domain.gather_root(&[queued]);
+    // Each rank's (seconds in MPI calls, share waiting for a CPU), in one gather.
+    let per_rank = solver.domain.gather_root(&[(solver.domain.inner.communication_time() - comm_start).as_secs_f64(), queued]);
+    let communication_seconds: Vec<f64> = per_rank.iter().step_by(2).copied().collect();
+    let run_queue_fraction: Vec<f64> = per_rank.iter().skip(1).step_by(2).copied().collect();
     let run_queue_fraction = if run_queue_fraction.iter().all(|q| q.is_finite()) { run_queue_fraction } else { Vec::new() };
     if opts.timing {
         let gathered = solver.domain.gather_root(&step_timing);
