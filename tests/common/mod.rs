@@ -98,17 +98,62 @@ pub fn last_snapshot(dir: &Path) -> PathBuf {
     h5_files(dir, "snap_").pop().expect("a snapshot")
 }
 
-/// The datasets of `a` whose contents differ in `b` (h5diff, dataset by dataset in global-id
-/// order); every dataset of `a` must exist in `b`.
+/// How the datasets of two HDF5 files differ, one line each: a dataset in one file and not the
+/// other, a different shape, element type or any bit of the contents (in the stored order,
+/// which for snapshots is global-id order). Empty when every dataset is the same both ways.
+/// Groups are walked; `a` must hold at least one dataset, so that two empty files do not pass.
 pub fn differing_datasets(a: &Path, b: &Path) -> Vec<String> {
-    let names = hdf5::File::open(a).unwrap().member_names().unwrap();
-    assert!(names.len() >= 5, "{}: {names:?}", a.display());
-    names
-        .into_iter()
-        .filter(|ds| {
-            let path = format!("/{ds}");
-            let out = Command::new("h5diff").args([a.to_str().unwrap(), b.to_str().unwrap(), &path, &path]).output().expect("h5diff runs");
-            !out.status.success()
-        })
-        .collect()
+    let open = |p: &Path| hdf5::File::open(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let (fa, fb) = (open(a), open(b));
+    let (na, nb) = (dataset_paths(&fa, "/"), dataset_paths(&fb, "/"));
+    assert!(!na.is_empty(), "{}: no datasets", a.display());
+    let mut diff: Vec<String> = na.iter().filter(|n| !nb.contains(n)).map(|n| format!("{n}: only in {}", a.display())).collect();
+    diff.extend(nb.iter().filter(|n| !na.contains(n)).map(|n| format!("{n}: only in {}", b.display())));
+    for name in na.iter().filter(|n| nb.contains(n)) {
+        let (da, db) = (fa.dataset(name).unwrap(), fb.dataset(name).unwrap());
+        let (ta, tb) = (da.dtype().unwrap().to_descriptor().unwrap(), db.dtype().unwrap().to_descriptor().unwrap());
+        if da.shape() != db.shape() {
+            diff.push(format!("{name}: shape {:?} against {:?}", da.shape(), db.shape()));
+        } else if ta != tb {
+            diff.push(format!("{name}: type {ta:?} against {tb:?}"));
+        } else if let Some(k) = first_differing_element(&da, &db, &ta) {
+            diff.push(format!("{name}: element {k} differs"));
+        }
+    }
+    diff
+}
+
+/// The paths of every dataset under `group`, sorted.
+fn dataset_paths(group: &hdf5::Group, prefix: &str) -> Vec<String> {
+    let mut paths = Vec::new();
+    for name in group.member_names().unwrap() {
+        let path = format!("{prefix}{name}");
+        match group.group(&name) {
+            Ok(g) => paths.extend(dataset_paths(&g, &format!("{path}/"))),
+            Err(_) => paths.push(path),
+        }
+    }
+    paths.sort();
+    paths
+}
+
+/// The index of the first element whose bits differ between two datasets of the same shape and
+/// element type `t` (floats are compared by their bits, so -0.0 and 0.0 differ and a NaN equals
+/// only the same NaN).
+fn first_differing_element(a: &hdf5::Dataset, b: &hdf5::Dataset, t: &hdf5::types::TypeDescriptor) -> Option<usize> {
+    use hdf5::types::{FloatSize, IntSize, TypeDescriptor as T};
+    fn first<E: hdf5::H5Type, K: PartialEq>(a: &hdf5::Dataset, b: &hdf5::Dataset, key: impl Fn(&E) -> K) -> Option<usize> {
+        let (va, vb) = (a.read_raw::<E>().unwrap(), b.read_raw::<E>().unwrap());
+        va.iter().zip(&vb).position(|(x, y)| key(x) != key(y))
+    }
+    match t {
+        T::Float(FloatSize::U8) => first::<f64, _>(a, b, |x| x.to_bits()),
+        T::Float(FloatSize::U4) => first::<f32, _>(a, b, |x| x.to_bits()),
+        T::Unsigned(IntSize::U1) => first::<u8, _>(a, b, |x| *x),
+        T::Unsigned(IntSize::U4) => first::<u32, _>(a, b, |x| *x),
+        T::Unsigned(IntSize::U8) => first::<u64, _>(a, b, |x| *x),
+        T::Integer(IntSize::U4) => first::<i32, _>(a, b, |x| *x),
+        T::Integer(IntSize::U8) => first::<i64, _>(a, b, |x| *x),
+        other => panic!("{}: no bitwise comparison for element type {other:?}", a.name()),
+    }
 }
