@@ -1,7 +1,7 @@
 """Running thermosph from the scripts: one case under mpirun into its own folder, reused when
 its summary.json (or a recorded failure) is already there, and continued from its newest
 checkpoint when an earlier run of it was stopped or killed."""
-import csv, json, os, pathlib, subprocess
+import csv, json, os, pathlib, subprocess, sys
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 BIN = str(ROOT / "target" / "release" / "thermosph")
@@ -75,9 +75,26 @@ def final_snapshot(out):
         return {k: f[k][:][fluid] for k in ("position", "velocity", "temperature") if k in f}
 
 
-def write_table(rows, outdir, stem):
+def provenance(binary=BIN):
+    """What made a table: the command line, the thermosph binary and its `--version`, and the
+    source tree's commit (`git describe --always --dirty`; the tree's, which the binary need
+    not have been built from)."""
+    def out(cmd):
+        try:
+            r = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=60)
+            return r.stdout.strip() if r.returncode == 0 else None
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+    return {"command": [sys.executable] + sys.argv, "cwd": os.getcwd(), "binary": str(binary),
+            "version": out([str(binary), "--version"]),
+            "git": out(["git", "-C", str(ROOT), "describe", "--always", "--dirty"])}
+
+
+def write_table(rows, outdir, stem, binary=BIN):
     """Write `rows` (dicts; every key of any row is a column, in order of first appearance) as
-    OUTDIR/STEM.csv and a markdown table OUTDIR/STEM.md, print the markdown and return it."""
+    OUTDIR/STEM.csv, a markdown table OUTDIR/STEM.md and a record OUTDIR/STEM.json (the rows,
+    every field of each, with the `provenance` of the table: command line, `binary`'s
+    `--version`, commit), print the markdown and return it."""
     fields = list(dict.fromkeys(k for r in rows for k in r))
     outdir = pathlib.Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -88,5 +105,7 @@ def write_table(rows, outdir, stem):
     md = "| " + " | ".join(fields) + " |\n|" + "---|" * len(fields) + "\n"
     md += "".join("| " + " | ".join(str(r.get(k, "")) for k in fields) + " |\n" for r in rows)
     (outdir / f"{stem}.md").write_text(md)
+    record = dict(provenance(binary), rows=rows)
+    (outdir / f"{stem}.json").write_text(json.dumps(record, indent=1, default=str) + "\n")
     print(md)
     return md

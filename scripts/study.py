@@ -11,6 +11,7 @@ snapshot, or its failure) is kept as OUT/runs/TAG.json; a run with a record is n
 a long study continues across sessions from the records in the repository, unless --force.
 Writes into --out, from the records (nothing typed in):
   study.csv, study.md          every run: errors in Nu, u_max, v_max, positions, wall time, ...
+  study.json                   the same rows, with the command line and the binary's --version
   error_vs_time.png            |error| against wall time, log-log, one line per kernel/option
   error_vs_resolution.png      |error| against particle spacing with the observed order
   profiles_raRA.png            centre-line u, v, T and the hot-wall local Nu at the finest run
@@ -172,7 +173,7 @@ def main():
         profs[(ra, nx, kernel, option)] = {k: np.array(v) for k, v in rec["profiles"].items()}
     if not rows:
         raise SystemExit("no runs to tabulate yet")
-    write_table(rows, a.out, "study")
+    write_table(rows, a.out, "study", a.bin)
     plots([r for r in rows if "Nu" in r], profs, pathlib.Path(a.out))
 
 

@@ -3,8 +3,9 @@
 
     python3 scripts/validate.py [--ranks 2] [--out out/validate] [CASE.toml ...]
 
-Default cases: the four Boussinesq cavities in cases/. Writes OUT/validation.md and
-OUT/validation.csv from the runs' summary.json files (nothing is typed in). A run whose
+Default cases: the four Boussinesq cavities in cases/. Writes OUT/validation.md,
+OUT/validation.csv and OUT/validation.json (the rows, the command line and the binary's
+--version) from the runs' summary.json files (nothing is typed in). A run whose
 summary.json exists is reused unless --force.
 """
 import argparse, pathlib, sys
