@@ -138,7 +138,10 @@ impl SnapshotWriter {
         writeln!(x, "  <Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">")?;
         for (file, step, time) in &self.written {
             writeln!(x, "   <Grid Name=\"step {step}\" GridType=\"Uniform\">\n    <Time Value=\"{time:e}\"/>")?;
-            writeln!(x, "    <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{n}\"/>")?;
+            // One vertex cell per particle, its connectivity the gid dataset (0..n-1 in file
+            // order): without connectivity ParaView's Xdmf3 readers make no cells, and draw nothing.
+            writeln!(x, "    <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{n}\" NodesPerElement=\"1\">")?;
+            writeln!(x, "     <DataItem Dimensions=\"{n}\" NumberType=\"UInt\" Precision=\"8\" Format=\"HDF\">{file}:/gid</DataItem>\n    </Topology>")?;
             let geom = if DIM == 2 { "XY" } else { "XYZ" };
             writeln!(x, "    <Geometry GeometryType=\"{geom}\">")?;
             writeln!(x, "     <DataItem Dimensions=\"{n} {DIM}\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">{file}:/position</DataItem>\n    </Geometry>")?;

@@ -245,6 +245,31 @@ mod tests {
         (list[..k].to_vec(), d2[..k].iter().map(|d| d.to_bits()).collect())
     }
 
+    /// `kept` in the form of instruction set `isa`.
+    fn kept_in(isa: Isa, xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM]) -> (Vec<u32>, Vec<u64>) {
+        match isa {
+            Isa::Scalar => kept::<Scalar>(xi, r2, idx, coords),
+            Isa::Avx2 => kept::<Avx2>(xi, r2, idx, coords),
+            Isa::Avx512 => kept::<Avx512>(xi, r2, idx, coords),
+        }
+    }
+
+    /// The vector forms this CPU runs. Each one it lacks is a check `test` cannot make here: it
+    /// says so on stderr and in the file `THERMOSPH_SKIPPED` names (`scripts/test.sh` counts
+    /// them), so that a missing form never passes unseen.
+    fn vector_forms(test: &str) -> Vec<Isa> {
+        let (forms, lacking): (Vec<Isa>, Vec<Isa>) = [Isa::Avx2, Isa::Avx512].into_iter().partition(|&f| f <= Isa::detected());
+        for f in lacking {
+            let line = format!("SKIPPED {test}: this CPU lacks {}\n", f.name());
+            eprint!("{line}");
+            if let Some(path) = std::env::var_os("THERMOSPH_SKIPPED") {
+                use std::io::Write;
+                std::fs::OpenOptions::new().create(true).append(true).open(path).and_then(|mut file| file.write_all(line.as_bytes())).expect("the skip log is writable");
+            }
+        }
+        forms
+    }
+
     /// The squared distances every form keeps are bitwise those the pair terms form from the
     /// same positions, (x_i - x_j).norm_squared(), which they use for the Laplacian factor.
     #[test]
@@ -256,17 +281,10 @@ mod tests {
         let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| at(k)[d]).collect());
         let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
         let want = |list: &[u32]| -> Vec<u64> { list.iter().map(|&k| (xi - at(k as usize)).norm_squared().to_bits()).collect() };
-        let isa = Isa::detected();
-        let mut forms = vec![kept::<Scalar>(&xi, 1.0, &idx, c)];
-        if isa >= Isa::Avx2 {
-            forms.push(kept::<Avx2>(&xi, 1.0, &idx, c));
-        }
-        if isa == Isa::Avx512 {
-            forms.push(kept::<Avx512>(&xi, 1.0, &idx, c));
-        }
-        for (list, d2) in forms {
-            assert_eq!(list.len(), n, "every candidate is inside");
-            assert_eq!(d2, want(&list));
+        for isa in std::iter::once(Isa::Scalar).chain(vector_forms("kept_squared_distances_are_those_of_the_pair_terms")) {
+            let (list, d2) = kept_in(isa, &xi, 1.0, &idx, c);
+            assert_eq!(list.len(), n, "{}: every candidate is inside", isa.name());
+            assert_eq!(d2, want(&list), "{}", isa.name());
         }
     }
 
@@ -278,11 +296,7 @@ mod tests {
     /// be inside if it were not masked.
     #[test]
     fn vector_and_scalar_filters_agree() {
-        let isa = Isa::detected();
-        if isa == Isa::Scalar {
-            eprintln!("no AVX2 on this CPU: only the scalar form runs");
-            return;
-        }
+        let forms = vector_forms("vector_and_scalar_filters_agree");
         let (xi, r2) = (Vector::zeros(), 1.0);
         for n in 0..=12usize {
             let idx: Vec<u32> = (0..n as u32).map(|k| 1000 + 7 * k).collect();
@@ -299,9 +313,8 @@ mod tests {
                 let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
                 let scalar = kept::<Scalar>(&xi, r2, &idx, c);
                 assert_eq!(scalar.0.len(), pattern.count_ones() as usize, "the scalar form keeps the inside ones");
-                assert_eq!(kept::<Avx2>(&xi, r2, &idx, c), scalar, "AVX2, {n} candidates, pattern {pattern:b}");
-                if isa == Isa::Avx512 {
-                    assert_eq!(kept::<Avx512>(&xi, r2, &idx, c), scalar, "AVX-512, {n} candidates, pattern {pattern:b}");
+                for &isa in &forms {
+                    assert_eq!(kept_in(isa, &xi, r2, &idx, c), scalar, "{}, {n} candidates, pattern {pattern:b}", isa.name());
                 }
             }
         }

@@ -264,9 +264,8 @@ fn a_run_that_blows_up_stops_with_the_cause_and_a_final_snapshot() {
     let case = root().join("cases/hydrostatic_tank.toml");
     let sets = ["--set", "resolution.nx=20", "--set", "flow.artificial_viscosity=0", "--set", "flow.subtract_hydrostatic=false"];
     let out = mpirun(2, &[&["run", case.to_str().unwrap(), "--out", dir.to_str().unwrap()][..], &sets].concat());
-    assert!(!out.status.success());
-    assert_ne!(out.status.code(), Some(124), "timed out: the job hung");
     let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "a guard stop's exit code (124: the job hung): {err}");
     let line = err.lines().find(|l| l.contains("stopped:")).unwrap_or_else(|| panic!("{err}"));
     let causes = ["left the domain", "entered the", "number density", "non-finite"];
     assert!(line.contains("fluid particle") && causes.iter().any(|c| line.contains(c)), "{line}");
@@ -311,8 +310,7 @@ fn a_bad_case_ends_a_parallel_run_with_the_cause() {
     let path = dir.join("bad.toml");
     std::fs::write(&path, seed_text().replace("nx = 70 ", "nx = 1 ")).unwrap();
     let out = mpirun(2, &["run", path.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]);
-    assert!(!out.status.success());
-    assert_ne!(out.status.code(), Some(124), "timed out: the job hung");
+    assert_eq!(out.status.code(), Some(1), "an error's exit code (124: the job hung)");
     assert!(String::from_utf8_lossy(&out.stderr).contains("resolution.nx"));
 }
 
@@ -350,31 +348,53 @@ fn summary_centre_lines_are_those_of_all_fluid_particles() {
     assert_eq!(s["lid_driven"]["l2_v"].as_f64().unwrap(), errors.l2_v);
 }
 
-/// `scripts/study.py --quick` runs its smallest sizes and writes the table, the CSV and the plots
-/// from the runs.
+/// `scripts/study.py --quick` runs exactly the runs its plan makes, none failing but the one
+/// expected to stop on a guard, and writes the table, the CSV and the plots from them. The study is given 15 minutes.
 #[test]
 fn the_accuracy_study_runs_in_quick_mode() {
     let (out, runs) = (tmp("study"), tmp("study-runs"));
-    let o = Command::new("python3")
-        .arg(root().join("scripts/study.py"))
-        .args(["--quick", "--ranks", "2", "--bin", BIN, "--out", out.to_str().unwrap(), "--runs", runs.to_str().unwrap()])
-        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-        .output()
-        .expect("python3 runs");
+    let study = |args: &[&str]| {
+        Command::new("timeout")
+            .args(["900", "python3"])
+            .args(args)
+            .current_dir(root().join("scripts"))
+            .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+            .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+            .output()
+            .expect("python3 runs")
+    };
+    let o = study(&["-c", "import study; [print(f'{ra:.0e},{nx},{k},{o}') for ra, nx, k, o in study.plan(True, None)]"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut planned: Vec<String> = String::from_utf8_lossy(&o.stdout).lines().map(String::from).collect();
+    assert_eq!(planned.len(), 11, "the quick plan: {planned:?}");
+    let o = study(&["study.py", "--quick", "--ranks", "2", "--bin", BIN, "--out", out.to_str().unwrap(), "--runs", runs.to_str().unwrap()]);
+    assert_ne!(o.status.code(), Some(124), "the quick study took over 15 minutes");
     assert!(o.status.success(), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     let csv = std::fs::read_to_string(out.join("study.csv")).unwrap();
-    let rows: Vec<&str> = csv.lines().skip(1).collect();
-    assert!(rows.len() >= 8, "{csv}");
-    // Every row is a finished run or a recorded failure, and the finest Wendland C2 run at
-    // Ra = 1e3 has Nu within 2% of de Vahl Davis.
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    assert!(rows.iter().all(|r| { let s = r.split(',').nth(col("status")).unwrap(); s == "steady" || s == "end time" || s.starts_with("failed") }));
-    let finest = rows.iter().find(|r| r.contains(",24,wendland_c2,baseline,")).expect("24 x 24 run");
-    let nu_err: f64 = finest.split(',').nth(col("Nu_err_%")).unwrap().parse().unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|r| r.split(',').collect()).collect();
+    let mut made: Vec<String> = rows.iter().map(|r| r[..4].join(",")).collect();
+    planned.sort();
+    made.sort();
+    assert_eq!(made, planned, "the study's rows are not its plan's runs");
+    // Without shifting the particles drift onto the walls, and the 16 x 16 run stops on the
+    // guard: a result the study records (as the full study's Ra = 1e4 at 30 x 30). Every other
+    // run finishes.
+    let stops = "1e+03,16,wendland_c2,no_shifting";
+    for r in &rows {
+        let (run, status) = (r[..4].join(","), r[col("status")]);
+        if run == stops {
+            assert!(status.starts_with("failed: after step") && status.contains("fluid particle") && status.contains("entered the"), "{run}: {status}");
+        } else {
+            assert!(status == "steady" || status == "end time", "{run}: {status}");
+        }
+    }
+    // The finest Wendland C2 run at Ra = 1e3 has Nu within 2% of de Vahl Davis.
+    let finest = rows.iter().find(|r| r[1] == "24" && r[2] == "wendland_c2" && r[3] == "baseline").expect("24 x 24 run");
+    let nu_err: f64 = finest[col("Nu_err_%")].parse().unwrap();
     assert!(nu_err.abs() < 2.0, "Nu error {nu_err}% at 24 x 24");
-    for f in ["study.md", "error_vs_time.png", "error_vs_resolution.png", "profiles_ra1e3.png"] {
+    for f in ["study.md", "study.json", "error_vs_time.png", "error_vs_resolution.png", "profiles_ra1e3.png"] {
         assert!(std::fs::metadata(out.join(f)).map(|m| m.len() > 0).unwrap_or(false), "{f} missing");
     }
 }

@@ -37,7 +37,7 @@ fn assert_identical(dirs: &[PathBuf], what: &str) {
         let diff = differing_datasets(&first, &last_snapshot(d));
         assert!(diff.is_empty(), "{what}: {} and {} differ in {diff:?}", dirs[0].display(), d.display());
         let (s0, s) = (summary(&dirs[0]), summary(d));
-        for key in ["steps", "time", "nu_hot", "nu_cold", "u_max", "y_u_max", "v_max", "x_v_max", "history"] {
+        for key in ["steps", "time", "nu_hot", "nu_cold", "u_max", "y_u_max", "v_max", "x_v_max", "history", "energy_budget"] {
             assert_eq!(s0[key], s[key], "{what}: {key} differs");
         }
     }
@@ -50,6 +50,10 @@ fn the_cavity_is_bitwise_identical_on_one_to_four_ranks() {
     let dirs = on_ranks("cavity", "cavity_ra1e5_boussinesq.toml", &["resolution.nx=30", "run.steady_window=2000.0"], 2000, &[1, 2, 3, 4]);
     assert_identical(&dirs, "Ra = 1e5 cavity");
     assert!(summary(&dirs[0])["nu_hot"].as_f64().unwrap() > 1.0, "no convection measured");
+    for (d, ranks) in dirs.iter().zip(1..) {
+        let residual = summary(d)["energy_budget"]["relative_residual"].as_f64().expect("an energy budget");
+        assert!(residual.abs() < 1e-12, "{ranks} ranks: energy budget off by {residual:e} of the heat through the walls");
+    }
     for cut in [0.25, 1.0 / 3.0, 0.5, 2.0 / 3.0, 0.75] {
         assert!(crossings(&dirs[0], cut) > 10, "too few particles crossed x = {cut}");
     }
@@ -82,8 +86,9 @@ fn every_instruction_set_gives_identical_snapshots() {
         let out = mpirun_with(2, &[("THERMOSPH_SIMD", isa)], &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", dir.to_str().unwrap(), "--max-steps", "500", "--set", "resolution.nx=30"]);
         let err = String::from_utf8_lossy(&out.stderr);
         if !out.status.success() {
-            // The CPU lacks it: then it must say so, and lack every set after it.
+            // The CPU lacks it: then the run must say so, and the test that it compared no more.
             assert!(err.contains("error: THERMOSPH_SIMD = \"") && err.contains("asks for more than this CPU has") && !err.contains("panicked"), "{isa}: {err}");
+            skipped("every_instruction_set_gives_identical_snapshots", &format!("this CPU lacks {isa} (and every set after it)"));
             break;
         }
         assert_eq!(summary(&dir)["simd"], isa, "the summary names the set");
@@ -110,4 +115,44 @@ fn writing_snapshots_and_checkpoints_does_not_change_a_run() {
         assert!(!h5_files(&busy[0], "checkpoint_").is_empty(), "{tag}: checkpoints written");
         assert_identical(&[quiet[0].clone(), busy[0].clone()], &format!("{tag} with and without writing"));
     }
+}
+
+/// The periodic scenes: Poiseuille start-up (periodic along y, strips along x between the
+/// walls) and the conductivity-jump slab (periodic along y, a conductivity field), on 1 and
+/// 3 ranks.
+#[test]
+fn the_periodic_scenes_are_bitwise_identical_on_one_and_three_ranks() {
+    let poiseuille = on_ranks("poiseuille", "poiseuille.toml", &["resolution.nx=30", "geometry.height=0.2"], 1500, &[1, 3]);
+    assert_identical(&poiseuille, "Poiseuille start-up");
+    let slab = on_ranks("slab", "slab_conduction_jump.toml", &["resolution.nx=30", "geometry.height=0.2"], 1500, &[1, 3]);
+    assert_identical(&slab, "conductivity-jump slab");
+}
+
+/// Angular momentum per unit mass of the fluid about the box centre (`width` x `height`), from
+/// the last snapshot in `dir`, in units of the box size times `speed`: negative for a clockwise
+/// turn, up the left (hot) wall and down the right (cold) one.
+fn fluid_angular_momentum(dir: &std::path::Path, width: f64, height: f64, speed: f64) -> f64 {
+    let f = hdf5::File::open(last_snapshot(dir)).unwrap();
+    let kind: Vec<u8> = f.dataset("kind").unwrap().read_raw().unwrap();
+    let pos: Vec<f64> = f.dataset("position").unwrap().read_raw().unwrap();
+    let vel: Vec<f64> = f.dataset("velocity").unwrap().read_raw().unwrap();
+    let fluid: Vec<usize> = (0..kind.len()).filter(|&i| kind[i] == 0).collect();
+    let l: f64 = fluid.iter().map(|&i| (pos[2 * i] - width / 2.0) * vel[2 * i + 1] - (pos[2 * i + 1] - height / 2.0) * vel[2 * i]).sum();
+    l / fluid.len() as f64 / (width.max(height) * speed)
+}
+
+/// The seed paper's modified-EOS cavity (30 x 30) on 1 and 3 ranks is bitwise identical; the
+/// 3-rank run closes its energy budget to round-off, and its flow turns the way the heating
+/// drives it (clockwise), as the Boussinesq cavity's does.
+#[test]
+fn the_modified_eos_cavity_is_bitwise_identical_on_one_and_three_ranks_and_turns_clockwise() {
+    let dirs = on_ranks("meos", "cavity_ra1e5_modified_eos.toml", &["resolution.nx=30"], 3000, &[1, 3]);
+    assert_identical(&dirs, "modified-EOS cavity");
+    let s = summary(&dirs[1]);
+    let residual = s["energy_budget"]["relative_residual"].as_f64().expect("the summary has an energy budget");
+    assert!(residual.abs() < 1e-12, "3 ranks: energy budget off by {residual:e} of the heat through the walls");
+    let speed = 1.0; // m/s: sqrt(g beta_eff dT L) in the case's free-fall units
+    let turn = fluid_angular_momentum(&dirs[1], 1.0, 1.0, speed);
+    println!("modified EOS: angular momentum {turn:.3e}; nu_hot {}", s["nu_hot"]);
+    assert!(turn < -1e-3, "modified EOS: angular momentum {turn:e} (L x sqrt(g beta dT L) per unit mass): not clockwise");
 }

@@ -177,6 +177,8 @@ fn a_stop_request_writes_a_checkpoint_that_continues_the_run() {
     let out = child.wait_with_output().unwrap();
     let s = summary(&dir);
     assert_eq!(s["stopped_by"], "SIGTERM", "{}", String::from_utf8_lossy(&out.stderr));
+    // The ranks finish cleanly; mpirun itself exits with 1 after forwarding a signal.
+    assert_eq!(out.status.code(), Some(1), "mpirun's exit code after SIGTERM");
     let stopped_at = s["steps"].as_u64().unwrap();
     assert!(stopped_at < end, "the run was not stopped early");
     assert!(checkpoint(&dir, stopped_at).exists());
@@ -196,6 +198,31 @@ fn a_stop_request_writes_a_checkpoint_that_continues_the_run() {
     assert!(diff.is_empty(), "stopped and continued twice, the run differs in {diff:?}");
 }
 
+/// SIGINT, as a batch system sends it to the ranks themselves (`scancel --signal=INT`), and
+/// SIGTERM or SIGINT to a run started without mpirun: each stops the run after its step with a
+/// checkpoint at that step and exit code 0, and `summary.json` names the signal. (SIGINT to
+/// mpirun reaches the ranks as SIGTERM.)
+#[test]
+fn a_signal_to_the_ranks_ends_the_run_cleanly_with_a_checkpoint() {
+    let sets = ["run.checkpoint_steps=0", OFTEN];
+    for (signal, name, ranks) in [("-INT", "SIGINT", 2), ("-TERM", "SIGTERM", 1), ("-INT", "SIGINT", 1)] {
+        let dir = tmp(&format!("signal-{ranks}"));
+        let a = cavity_args(&dir, 100_000, None, &sets);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let child = if ranks == 1 { spawn(&a) } else { mpirun_spawn(ranks, &a) };
+        wait_for_step(&dir, 50);
+        let pattern = format!("^{BIN} run.*{}", dir.display());
+        let status = std::process::Command::new("pkill").args([signal, "-f", &pattern]).status().unwrap();
+        assert!(status.success(), "no rank to signal");
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{name} to {ranks} rank(s): {err}");
+        let s = summary(&dir);
+        assert_eq!(s["stopped_by"], name, "{err}");
+        assert!(checkpoint(&dir, s["steps"].as_u64().unwrap()).exists(), "{name}: no checkpoint at the last step");
+    }
+}
+
 /// SIGKILL to mpirun while it writes a snapshot every step: every snapshot left under its
 /// name reads back whole, and `--restart latest` continues from the newest.
 #[test]
@@ -212,10 +239,19 @@ fn a_killed_run_leaves_every_snapshot_readable_and_continues() {
     std::thread::sleep(std::time::Duration::from_millis(500));
     let snaps = h5_files(&dir, "snap_");
     assert!(snaps.len() > 100, "{} snapshots", snaps.len());
+    // Every dataset of every snapshot, with the names of the first, reads back whole (integers
+    // read as floats), and every value is finite.
+    let names = hdf5::File::open(&snaps[0]).unwrap().member_names().unwrap();
+    assert!(names.len() >= 8, "{names:?}");
     for s in &snaps {
         let f = hdf5::File::open(s).unwrap_or_else(|e| panic!("{}: {e}", s.display()));
-        let t: Vec<f64> = f.dataset("temperature").unwrap().read_raw().unwrap();
-        assert!(t.iter().all(|x| x.is_finite()), "{}", s.display());
+        assert_eq!(f.member_names().unwrap(), names, "{}", s.display());
+        for name in &names {
+            let ds = f.dataset(name).unwrap();
+            let v: Vec<f64> = ds.read_raw().unwrap_or_else(|e| panic!("{}: {name}: {e}", s.display()));
+            assert_eq!(v.len(), ds.shape().iter().product::<usize>(), "{}: {name}", s.display());
+            assert!(v.iter().all(|x| x.is_finite()), "{}: {name}", s.display());
+        }
     }
     let newest: u64 = hdf5::File::open(snaps.last().unwrap()).unwrap().attr("step").unwrap().read_scalar().unwrap();
     let a = cavity_args(&dir, newest + 20, Some("latest"), &sets);

@@ -117,9 +117,41 @@ fn slab_errors(nx: usize, exact: &CompositeSlab, times: &[f64], lateral: &[&str]
     rms_errors(&prm, times, |p, i, time| p.temp.as_ref().unwrap()[i] - exact.at(p.pos[i].x, time))
 }
 
-/// The SPH slab at nx = 20, 40, 80 against the series at `times`: every finest RMS error below
-/// `max_error` and the overall observed order (20 -> 80) above `min_order`.
-fn slab_converges(k2: f64, times: &[f64], lateral: &[&str], max_error: f64, min_order: f64) {
+/// What one time of a refinement study must show: the finest RMS error below `max_error`, and
+/// the observed order of each doubling (20 -> 40, 40 -> 80) above its minimum.
+struct Expect {
+    time: f64,
+    max_error: f64,
+    min_orders: [f64; 2],
+}
+
+/// Where `THERMOSPH_RECORD` names a file, append one JSON line to it: the scene, the time (or
+/// null) and the RMS errors at the resolutions `nx`. `scripts/verification.py` makes the
+/// tables of the docs from these records.
+fn record(scene: &str, time: Option<f64>, nx: &[usize], errors: &[f64]) {
+    use std::io::Write;
+    if let Some(path) = std::env::var_os("THERMOSPH_RECORD") {
+        let line = serde_json::json!({ "scene": scene, "time": time, "nx": nx, "rms_error": errors });
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).expect("the record is writable");
+        writeln!(f, "{line}").expect("the record is writable");
+    }
+}
+
+/// Assert `errors` (at nx = 20, 40, 80) against `expect`, printing and recording the errors and
+/// orders.
+fn assert_converges(what: &str, errors: &[f64], expect: &Expect) {
+    let o = orders(errors);
+    println!("{what}, t = {}: RMS errors {errors:?} at nx = 20, 40, 80; orders {o:?}", expect.time);
+    record(what, Some(expect.time), &[20, 40, 80], errors);
+    assert!(errors[2] < expect.max_error, "{what}: RMS error {} at nx = 80, t = {}", errors[2], expect.time);
+    for (k, (&order, &min)) in o.iter().zip(&expect.min_orders).enumerate() {
+        let (coarse, fine) = (20 << k, 40 << k);
+        assert!(order > min, "{what}: observed order {order:.3} from nx = {coarse} to {fine} at t = {} (at least {min})", expect.time);
+    }
+}
+
+/// The SPH slab (`what` it is) at nx = 20, 40, 80 against the series at each expected time.
+fn slab_converges(what: &str, k2: f64, lateral: &[&str], expect: &[Expect]) {
     // Modes up to lambda = 60 decay by exp(-70) or more by t = 0.02. With many more modes the
     // series reproduces the initial state T = 0 (it converges slowly there).
     let exact = CompositeSlab::new(1.0, k2, 0.5, 60.0);
@@ -128,19 +160,21 @@ fn slab_converges(k2: f64, times: &[f64], lateral: &[&str], max_error: f64, min_
         assert!(fine.at(x, 0.0).abs() < 1e-2, "series at t = 0, x = {x}: {}", fine.at(x, 0.0));
         assert!((fine.at(x, 0.02) - exact.at(x, 0.02)).abs() < 1e-12, "truncation at x = {x}");
     }
-    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| slab_errors(nx, &exact, times, lateral)).collect();
-    for (k, &t) in times.iter().enumerate() {
-        let e: Vec<f64> = errors.iter().map(|e| e[k]).collect();
-        let overall = (e[0] / e[2]).log2() / 2.0;
-        println!("k2/k1 = {k2}, t = {t}: RMS errors {e:?} at nx = 20, 40, 80; orders {:?}, overall {overall:.2}", orders(&e));
-        assert!(e[2] < max_error, "RMS error {} at nx = 80, t = {t}", e[2]);
-        assert!(overall > min_order, "observed order {overall} at t = {t}");
+    let times: Vec<f64> = expect.iter().map(|e| e.time).collect();
+    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| slab_errors(nx, &exact, &times, lateral)).collect();
+    for (k, e) in expect.iter().enumerate() {
+        let at: Vec<f64> = errors.iter().map(|v| v[k]).collect();
+        assert_converges(&format!("slab, {what}"), &at, e);
     }
 }
 
+/// Second order at every doubling, early (t = 0.02) and late (t = 0.2).
+const SECOND_ORDER: [Expect; 2] =
+    [Expect { time: 0.02, max_error: 5e-5, min_orders: [1.9, 1.9] }, Expect { time: 0.2, max_error: 1e-5, min_orders: [1.9, 1.9] }];
+
 #[test]
 fn transient_conduction_in_one_material_converges_at_second_order() {
-    slab_converges(1.0, &[0.02, 0.2], &[], 1e-4, 1.9);
+    slab_converges("one material, periodic", 1.0, &[], &SECOND_ORDER);
 }
 
 /// The same slab between adiabatic bottom and top walls with mirror images (not periodic):
@@ -148,24 +182,30 @@ fn transient_conduction_in_one_material_converges_at_second_order() {
 #[test]
 fn transient_conduction_between_mirrored_adiabatic_walls_converges_at_second_order() {
     let lateral = ["geometry.periodic_y=false", "walls.bottom={}", "walls.top={}", "thermal.adiabatic_walls=\"mirror\""];
-    slab_converges(1.0, &[0.02, 0.2], &lateral, 1e-4, 1.9);
+    slab_converges("one material, between mirrored adiabatic walls", 1.0, &lateral, &SECOND_ORDER);
 }
 
 /// Across a 1:100 jump the harmonic-mean pair conductivity is exact only for pairs that
-/// straddle the interface symmetrically, so once the poor conductor holds the largest error
-/// (t = 1) convergence drops towards first order.
+/// straddle the interface symmetrically. While the transient dominates (t = 0.2) the error
+/// falls at second order; by t = 1 what is left is mostly the steady profile's error at the
+/// interface, which is first order only asymptotically: its orders are 0.16, 0.55 and 0.81 for
+/// 20 -> 40 -> 80 -> 160 at t = 3 (errors 7.9e-4, 7.1e-4, 4.8e-4, 2.8e-4), and at t = 1 the
+/// last doubling here stalls at 0.16 (0.62 from 80 to 160). So the test holds that doubling to
+/// not growing, and the error to its bound.
 #[test]
 fn transient_conduction_across_a_conductivity_jump_converges_to_the_series_solution() {
     // By t = 0.2 the heat has crossed into the poor conductor over several spacings.
-    slab_converges(0.01, &[0.2, 1.0], &[], 2e-3, 1.0);
+    let expect = [Expect { time: 0.2, max_error: 1e-3, min_orders: [1.9, 2.2] }, Expect { time: 1.0, max_error: 6e-4, min_orders: [2.2, 0.1] }];
+    slab_converges("conductivity 1:100", 0.01, &[], &expect);
 }
 
 /// Start-up of Poiseuille flow between walls at x = 0 and x = 1, periodic along y, driven by
 /// gravity g along -y: v(x, t) = -g/(2 nu) x (1 - x)
 ///   + sum_{n odd} 4 g/(nu n^3 pi^3) sin(n pi x) exp(-n^2 pi^2 nu t).
 /// Returns the RMS error of v over the fluid at each time, in units of the steady maximum.
-fn poiseuille_errors(nx: usize, times: &[f64]) -> Vec<f64> {
-    let prm = shipped("poiseuille.toml", &[format!("resolution.nx={nx}"), format!("geometry.height={}", 6.0 / nx as f64)]);
+fn poiseuille_errors(nx: usize, h_factor: f64, rows: usize, times: &[f64]) -> Vec<f64> {
+    let sets = [format!("resolution.nx={nx}"), format!("resolution.h_factor={h_factor}"), format!("geometry.height={}", rows as f64 / nx as f64)];
+    let prm = shipped("poiseuille.toml", &sets);
     let (g, nu) = (prm.gravity, prm.nu);
     let exact = |x: f64, t: f64| -> f64 {
         let pi = std::f64::consts::PI;
@@ -177,17 +217,32 @@ fn poiseuille_errors(nx: usize, times: &[f64]) -> Vec<f64> {
     rms_errors(&prm, times, err)
 }
 
+/// At the shipped h = 1.3 dx the first doubling converges at about second order; the second
+/// stalls (1.32 at t = 0.5, 0.62 at t = 3, and from 80 to 160 the error no longer falls:
+/// 1.44e-4 -> 1.39e-4 and 4.7e-4 -> 5.8e-4). The floor is the lattice's: the rows slide past
+/// each other, and on the sheared lattice the viscous sum's error at a fixed h/dx this small
+/// does not shrink with dx. At h = 1.6 dx the same scene converges (next test). So the test
+/// holds the stalled doubling to a positive order and the error to its bound.
 #[test]
 fn poiseuille_start_up_converges_to_the_series_solution() {
-    let times = [0.5, 3.0];
-    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| poiseuille_errors(nx, &times)).collect();
-    for (k, &t) in times.iter().enumerate() {
-        let e: Vec<f64> = errors.iter().map(|e| e[k]).collect();
-        let overall = (e[0] / e[2]).log2() / 2.0;
-        println!("Poiseuille t = {t}: RMS errors {e:?} at nx = 20, 40, 80; orders {:?}, overall {overall:.2}", orders(&e));
-        assert!(e[2] < 1e-3, "RMS error {} at nx = 80, t = {t}", e[2]);
-        assert!(overall > 1.0, "observed order {overall} at t = {t}");
+    let expect = [Expect { time: 0.5, max_error: 2e-4, min_orders: [1.9, 1.2] }, Expect { time: 3.0, max_error: 6e-4, min_orders: [1.6, 0.5] }];
+    let times: Vec<f64> = expect.iter().map(|e| e.time).collect();
+    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| poiseuille_errors(nx, 1.3, 6, &times)).collect();
+    for (k, e) in expect.iter().enumerate() {
+        let at: Vec<f64> = errors.iter().map(|v| v[k]).collect();
+        assert_converges("Poiseuille, h = 1.3 dx", &at, e);
     }
+}
+
+/// With h = 1.6 dx (ten rows, so that the periodic height holds two supports) the doubling that
+/// stalls at h = 1.3 dx converges faster than second order by t = 3 (7.9e-4 -> 1.2e-4).
+#[test]
+fn poiseuille_at_a_wider_kernel_converges_where_the_narrow_one_stalls() {
+    let e: Vec<f64> = [40, 80].iter().map(|&nx| poiseuille_errors(nx, 1.6, 10, &[3.0])[0]).collect();
+    let order = (e[0] / e[1]).log2();
+    println!("Poiseuille, h = 1.6 dx, t = 3: RMS errors {e:?} at nx = 40, 80; order {order:.3}");
+    record("Poiseuille, h = 1.6 dx", Some(3.0), &[40, 80], &e);
+    assert!(e[1] < 1.5e-4 && order > 2.3, "Poiseuille at h = 1.6 dx: errors {e:?}, order {order:.3} from nx = 40 to 80");
 }
 
 /// The lid-driven cavity at Re = 100 run to steady state (or its end time), then the
@@ -230,6 +285,8 @@ fn lid_driven_errors(nx: usize) -> (f64, f64) {
 fn lid_driven_cavity_converges_to_ghia() {
     let e: Vec<(f64, f64)> = [20, 40].iter().map(|&nx| lid_driven_errors(nx)).collect();
     println!("lid-driven Re = 100: RMS (u, v) errors {e:?} at nx = 20, 40");
+    record("lid-driven cavity Re = 100, u on x = 1/2, against Ghia et al. (1982)", None, &[20, 40], &[e[0].0, e[1].0]);
+    record("lid-driven cavity Re = 100, v on y = 1/2, against Ghia et al. (1982)", None, &[20, 40], &[e[0].1, e[1].1]);
     for (k, name) in [(0, "u"), (1, "v")] {
         let pick = |p: &(f64, f64)| if k == 0 { p.0 } else { p.1 };
         let order = (pick(&e[0]) / pick(&e[1])).log2();

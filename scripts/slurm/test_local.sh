@@ -104,50 +104,13 @@ fi
 echo "the same case directly: mpirun -n 2"
 mpirun -n 2 "$root/target/release/thermosph" run "${case_args[@]}" --out "$direct" "${run_args[@]}" > "$work/direct.log"
 
-python3 - "$out" "$direct" <<'PY'
-import json, pathlib, sys
-import h5py, numpy as np
-job, direct = map(pathlib.Path, sys.argv[1:])
-s, d = (json.loads((p / "summary.json").read_text()) for p in (job, direct))
-bad = []
-if s["ranks"] != 2 or d["ranks"] != 2:
-    bad.append(f"ranks: job {s['ranks']}, direct {d['ranks']} (want 2)")
-if s["steps"] != 200:
-    bad.append(f"job steps {s['steps']} (want 200)")
-if not s["particle_updates_per_second"] > 0:
-    bad.append(f"job particle_updates_per_second {s['particle_updates_per_second']}")
-for k in ("steps", "time", "nu_hot", "nu_cold", "u_max", "v_max", "history", "energy_budget"):
-    if k not in s or k not in d:
-        bad.append(f"summary.json: {k} missing (job {k in s}, direct {k in d})")
-    elif s[k] != d[k]:
-        bad.append(f"summary.json: {k} differs: job {json.dumps(s[k])[:200]}, direct {json.dumps(d[k])[:200]}")
-snaps = [sorted(p.name for p in q.glob("snap_*.h5")) for q in (job, direct)]
-if not snaps[0] or snaps[0] != snaps[1]:
-    bad.append(f"snapshots: job {snaps[0]}, direct {snaps[1]}")
-else:
-    final = snaps[0][-1]
-    def datasets(path):
-        out = {}
-        with h5py.File(path, "r") as f:
-            f.visititems(lambda name, o: out.__setitem__(name, (o.shape, o.dtype.str, o[()].tobytes())) if isinstance(o, h5py.Dataset) else None)
-            out["@step"], out["@time"] = (f.attrs["step"], f.attrs["time"])
-        return out
-    a, b = datasets(job / final), datasets(direct / final)
-    if sorted(a) != sorted(b):
-        bad.append(f"{final}: datasets only in the job's {sorted(set(a) - set(b))}, only in the direct run's {sorted(set(b) - set(a))}")
-    for name in sorted(set(a) & set(b)):
-        if name.startswith("@"):
-            if a[name] != b[name]:
-                bad.append(f"{final}: attribute {name[1:]}: job {a[name]}, direct {b[name]}")
-            continue
-        (sa, ta, xa), (sb, tb, xb) = a[name], b[name]
-        if (sa, ta) != (sb, tb):
-            bad.append(f"{final}: {name}: job {sa} {ta}, direct {sb} {tb}")
-        elif xa != xb:
-            bad.append(f"{final}: {name}: same shape and type, different bytes")
-    print(f"{final}: {len([n for n in a if not n.startswith('@')])} datasets compared")
+python3 - "$out/summary.json" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+bad = [f"ranks {s['ranks']} (want 2)"] * (s["ranks"] != 2) + [f"steps {s['steps']} (want 200)"] * (s["steps"] != 200)
 if bad:
-    sys.exit("slurm job differs from the direct run:\n  " + "\n  ".join(bad))
-print(f"slurm job ok: {s['ranks']} ranks, {s['steps']} steps, {s['particle_updates_per_second']:.3e} particle-updates/s; "
-      "summary and final snapshot identical to the direct mpirun run")
+    sys.exit("slurm job: " + ", ".join(bad))
+print(f"slurm job: {s['ranks']} ranks, {s['steps']} steps, {s['particle_updates_per_second']:.3e} particle-updates/s")
 PY
+python3 "$root/scripts/same_run.py" "$out" "$direct" --label-a job --label-b direct
+echo "slurm job ok: summary and final snapshot identical to the direct mpirun run"

@@ -18,6 +18,13 @@ pub fn run(args: &[&str]) -> Output {
     Command::new(BIN).args(args).env_remove(FILE_LOCKING).env_remove(SIMD).output().expect("binary runs")
 }
 
+/// The binary started without mpirun (one rank) in the background, in its own process group,
+/// output discarded.
+pub fn spawn(args: &[&str]) -> Child {
+    use std::os::unix::process::CommandExt;
+    Command::new(BIN).args(args).env_remove(FILE_LOCKING).env_remove(SIMD).stdout(Stdio::null()).stderr(Stdio::piped()).process_group(0).spawn().expect("binary starts")
+}
+
 /// `scripts/test.sh` runs the tests with HDF5 file locking off in the test process (this
 /// variable FALSE) and removes it for the code under test, which locks its files as in a real
 /// run. The HDF5 library opens files without close-on-exec, so a file a test has open, while
@@ -69,6 +76,17 @@ pub fn mpirun_ok(n: usize, args: &[&str]) -> String {
     let err = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(out.status.success(), "mpirun -n {n} {args:?} failed:\n{err}");
     err
+}
+
+/// A check `test` cannot make on this machine, and why: said on stderr and in the file
+/// `THERMOSPH_SKIPPED` names, which `scripts/test.sh` counts, so that it never passes unseen.
+pub fn skipped(test: &str, why: &str) {
+    use std::io::Write;
+    let line = format!("SKIPPED {test}: {why}\n");
+    eprint!("{line}");
+    if let Some(path) = std::env::var_os("THERMOSPH_SKIPPED") {
+        std::fs::OpenOptions::new().create(true).append(true).open(path).and_then(|mut f| f.write_all(line.as_bytes())).expect("the skip log is writable");
+    }
 }
 
 pub fn tmp(name: &str) -> PathBuf {
