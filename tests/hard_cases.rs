@@ -5,7 +5,7 @@
 //! fluid particle faster than twice the peak speed of the steady flow, and no more kinetic
 //! energy than the whole fluid moving at that peak speed. (The start-up of a heated cavity
 //! overshoots its steady speeds: over these runs the fastest particle reaches 1.3-1.9 times
-//! the steady peak, and the kinetic energy 0.2-0.75 of the bound.) `scripts/hard_cases.py` runs
+//! the steady peak, and the kinetic energy 0.2-0.8 of the bound.) `scripts/hard_cases.py` runs
 //! them at full length and checks the heat balance at steady state.
 
 use thermosph::case;
@@ -19,8 +19,8 @@ use thermosph::solver::Solver;
 /// (1983) at Ra = 1e5 (v_max 68.59; the cavity whose right half conducts 1000 times less can
 /// only be slower, and the large temperature difference, with density varying by 20%, has the
 /// same Ra), at Ra = 1e6 (219.36), Le Quere (1991) at Ra = 1e7 (699.18); where no benchmark
-/// exists, this code's own steady full-length run (`docs/hard_cases`: Pr = 7, 71.08; Pr = 0.01
-/// at Ra = 1e4, 11.64 at its end time).
+/// exists, this code's own steady full-length run (`docs/hard_cases`: Pr = 7, 69.82; Pr = 0.01
+/// at Ra = 1e4, 11.76 at its end time).
 const RA_1E5: f64 = 68.59;
 
 /// Run `case` (under cases/) with `overrides` for `steps` steps against the steady peak speed
@@ -73,8 +73,8 @@ fn conductivity_jump_of_1_to_1000() {
 
 #[test]
 fn low_and_high_prandtl_number() {
-    hold("hard/prandtl_0.01.toml", &[], 4000, 11.64);
-    hold("hard/prandtl_7.toml", &[], 4000, 71.08);
+    hold("hard/prandtl_0.01.toml", &[], 4000, 11.76);
+    hold("hard/prandtl_7.toml", &[], 4000, 69.82);
 }
 
 #[test]

@@ -10,7 +10,6 @@
 set -euo pipefail
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 VENV=${1:-$ROOT/out/pysph/venv}
-SDIST=https://files.pythonhosted.org/packages/71/93/0a8a17a77867853ad59352be686102bdb33b82b98f2f17f524c18329fe95/pysph-1.0b2.tar.gz
 [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
 PY=$VENV/bin/python
 if "$PY" -c "import pysph.base.nnps" 2>/dev/null; then
@@ -18,11 +17,7 @@ if "$PY" -c "import pysph.base.nnps" 2>/dev/null; then
 fi
 "$PY" -m pip install -q -U pip
 "$PY" -m pip install -q "numpy>=2,<3" "cython>=3" mako cyarray compyle pytools beaker setuptools wheel
-SRC=$(dirname "$VENV")/src
-mkdir -p "$SRC"
-[ -f "$SRC/pysph-1.0b2.tar.gz" ] || curl -fsSL -o "$SRC/pysph-1.0b2.tar.gz" "$SDIST"
-rm -rf "$SRC/pysph-1.0b2"
-tar xzf "$SRC/pysph-1.0b2.tar.gz" -C "$SRC"
-echo "building PySPH 1.0b2 (log: $SRC/build.log)"
-(cd "$SRC/pysph-1.0b2" && "$PY" -m pip install -v --no-build-isolation --no-deps . > "$SRC/build.log" 2>&1)
+LOG=$(dirname "$VENV")/build.log
+echo "building PySPH 1.0b2 from its source distribution on the package index (log: $LOG)"
+"$PY" -m pip install -v --no-build-isolation --no-deps --no-binary pysph pysph==1.0b2 > "$LOG" 2>&1
 "$PY" -c "import pysph; print('PySPH', pysph.__version__)"
