@@ -25,10 +25,38 @@ pub struct Reference {
 
 /// de Vahl Davis (1983), Table (benchmark solution), Pr = 0.71.
 pub const DE_VAHL_DAVIS: [Reference; 4] = [
-    Reference { rayleigh: 1e3, nu: 1.118, u_max: 3.649, y_u_max: 0.813, v_max: 3.697, x_v_max: 0.178 },
-    Reference { rayleigh: 1e4, nu: 2.243, u_max: 16.178, y_u_max: 0.823, v_max: 19.617, x_v_max: 0.119 },
-    Reference { rayleigh: 1e5, nu: 4.519, u_max: 34.73, y_u_max: 0.855, v_max: 68.59, x_v_max: 0.066 },
-    Reference { rayleigh: 1e6, nu: 8.800, u_max: 64.63, y_u_max: 0.850, v_max: 219.36, x_v_max: 0.0379 },
+    Reference {
+        rayleigh: 1e3,
+        nu: 1.118,
+        u_max: 3.649,
+        y_u_max: 0.813,
+        v_max: 3.697,
+        x_v_max: 0.178,
+    },
+    Reference {
+        rayleigh: 1e4,
+        nu: 2.243,
+        u_max: 16.178,
+        y_u_max: 0.823,
+        v_max: 19.617,
+        x_v_max: 0.119,
+    },
+    Reference {
+        rayleigh: 1e5,
+        nu: 4.519,
+        u_max: 34.73,
+        y_u_max: 0.855,
+        v_max: 68.59,
+        x_v_max: 0.066,
+    },
+    Reference {
+        rayleigh: 1e6,
+        nu: 8.800,
+        u_max: 64.63,
+        y_u_max: 0.850,
+        v_max: 219.36,
+        x_v_max: 0.0379,
+    },
 ];
 
 /// The reference row for `ra` at Pr = 0.71 (both within 0.5%), if there is one.
@@ -72,7 +100,11 @@ impl<'a, K: Kernel> CentreLines<'a, K> {
     /// Keep the particles (positions `pos`, velocities `vel`) within the support of a line.
     pub fn new(kernel: &'a K, pos: &[Vector], vel: &[Vector], width: f64, height: f64) -> Self {
         let near = |line: usize| -> Vec<(Vector, Vector)> {
-            pos.iter().zip(vel).filter(|(x, _)| near_centre_lines(x, width, height, kernel.support())[line]).map(|(x, v)| (*x, *v)).collect()
+            pos.iter()
+                .zip(vel)
+                .filter(|(x, _)| near_centre_lines(x, width, height, kernel.support())[line])
+                .map(|(x, v)| (*x, *v))
+                .collect()
         };
         Self { kernel, width, height, vertical: near(0), horizontal: near(1) }
     }
@@ -84,7 +116,11 @@ impl<'a, K: Kernel> CentreLines<'a, K> {
             s += v[comp] * wk;
             w += wk;
         }
-        if w > 0.0 { s / w } else { 0.0 }
+        if w > 0.0 {
+            s / w
+        } else {
+            0.0
+        }
     }
 
     /// u at height `y` on the vertical centre line.
@@ -100,7 +136,14 @@ impl<'a, K: Kernel> CentreLines<'a, K> {
 
 /// Maxima of u on x = width/2 and v on y = height/2 from `samples` points per line, refined by
 /// a parabola through the best three.
-pub fn centre_line_maxima<K: Kernel>(kernel: &K, pos: &[Vector], vel: &[Vector], width: f64, height: f64, samples: usize) -> CentreLineMaxima {
+pub fn centre_line_maxima<K: Kernel>(
+    kernel: &K,
+    pos: &[Vector],
+    vel: &[Vector],
+    width: f64,
+    height: f64,
+    samples: usize,
+) -> CentreLineMaxima {
     let lines = CentreLines::new(kernel, pos, vel, width, height);
     let maximum = |len: f64, f: &dyn Fn(f64) -> f64| -> (f64, f64) {
         let xs: Vec<f64> = (0..samples).map(|k| len * (k as f64 + 0.5) / samples as f64).collect();
@@ -123,18 +166,44 @@ pub fn centre_line_maxima<K: Kernel>(kernel: &K, pos: &[Vector], vel: &[Vector],
 /// Ghia, Ghia & Shin, J. Comput. Phys. 48 (1982), Table I, Re = 100: (y, u) on the vertical
 /// centre line of the lid-driven cavity, in units of the cavity size and the lid speed.
 pub const GHIA_RE100_U: [(f64, f64); 17] = [
-    (1.0, 1.0), (0.9766, 0.84123), (0.9688, 0.78871), (0.9609, 0.73722), (0.9531, 0.68717),
-    (0.8516, 0.23151), (0.7344, 0.00332), (0.6172, -0.13641), (0.5, -0.20581), (0.4531, -0.2109),
-    (0.2813, -0.15662), (0.1719, -0.1015), (0.1016, -0.06434), (0.0703, -0.04775),
-    (0.0625, -0.04192), (0.0547, -0.03717), (0.0, 0.0),
+    (1.0, 1.0),
+    (0.9766, 0.84123),
+    (0.9688, 0.78871),
+    (0.9609, 0.73722),
+    (0.9531, 0.68717),
+    (0.8516, 0.23151),
+    (0.7344, 0.00332),
+    (0.6172, -0.13641),
+    (0.5, -0.20581),
+    (0.4531, -0.2109),
+    (0.2813, -0.15662),
+    (0.1719, -0.1015),
+    (0.1016, -0.06434),
+    (0.0703, -0.04775),
+    (0.0625, -0.04192),
+    (0.0547, -0.03717),
+    (0.0, 0.0),
 ];
 
 /// Ghia, Ghia & Shin (1982), Table II, Re = 100: (x, v) on the horizontal centre line.
 pub const GHIA_RE100_V: [(f64, f64); 17] = [
-    (1.0, 0.0), (0.9688, -0.05906), (0.9609, -0.07391), (0.9531, -0.08864), (0.9453, -0.10313),
-    (0.9063, -0.16914), (0.8594, -0.22445), (0.8047, -0.24533), (0.5, 0.05454), (0.2344, 0.17527),
-    (0.2266, 0.17507), (0.1563, 0.16077), (0.0938, 0.12317), (0.0781, 0.1089), (0.0703, 0.10091),
-    (0.0625, 0.09233), (0.0, 0.0),
+    (1.0, 0.0),
+    (0.9688, -0.05906),
+    (0.9609, -0.07391),
+    (0.9531, -0.08864),
+    (0.9453, -0.10313),
+    (0.9063, -0.16914),
+    (0.8594, -0.22445),
+    (0.8047, -0.24533),
+    (0.5, 0.05454),
+    (0.2344, 0.17527),
+    (0.2266, 0.17507),
+    (0.1563, 0.16077),
+    (0.0938, 0.12317),
+    (0.0781, 0.1089),
+    (0.0703, 0.10091),
+    (0.0625, 0.09233),
+    (0.0, 0.0),
 ];
 
 /// Lid-driven cavity at Re = 100 against Ghia et al.: root-mean-square differences of the
@@ -152,9 +221,17 @@ pub struct LidDrivenErrors {
 /// The centre-line velocities at Ghia's interior points of a square cavity of size `size`, in
 /// units of the lid speed `lid`: u/U at Ghia's y on x = size/2, and v/U at Ghia's x on
 /// y = size/2. Averaging these over time gives the mean profiles of a flow that fluctuates.
-pub fn ghia_profiles<K: Kernel>(kernel: &K, pos: &[Vector], vel: &[Vector], size: f64, lid: f64) -> (Vec<f64>, Vec<f64>) {
+pub fn ghia_profiles<K: Kernel>(
+    kernel: &K,
+    pos: &[Vector],
+    vel: &[Vector],
+    size: f64,
+    lid: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let lines = CentreLines::new(kernel, pos, vel, size, size);
-    let sample = |table: &[(f64, f64)], f: &dyn Fn(f64) -> f64| -> Vec<f64> { ghia_interior(table).map(|(s, _)| f(s * size) / lid).collect() };
+    let sample = |table: &[(f64, f64)], f: &dyn Fn(f64) -> f64| -> Vec<f64> {
+        ghia_interior(table).map(|(s, _)| f(s * size) / lid).collect()
+    };
     (sample(&GHIA_RE100_U, &|y| lines.u_at(y)), sample(&GHIA_RE100_V, &|x| lines.v_at(x)))
 }
 
@@ -167,14 +244,22 @@ fn ghia_interior(table: &[(f64, f64)]) -> impl Iterator<Item = &(f64, f64)> {
 pub fn ghia_errors(u: &[f64], v: &[f64]) -> (f64, f64) {
     let rms = |table: &[(f64, f64)], got: &[f64]| -> f64 {
         let want: Vec<f64> = ghia_interior(table).map(|(_, w)| *w).collect();
-        (got.iter().zip(&want).map(|(g, w)| (g - w).powi(2)).sum::<f64>() / want.len() as f64).sqrt()
+        (got.iter().zip(&want).map(|(g, w)| (g - w).powi(2)).sum::<f64>() / want.len() as f64)
+            .sqrt()
     };
     (rms(&GHIA_RE100_U, u), rms(&GHIA_RE100_V, v))
 }
 
 /// Compare a square lid-driven cavity of size `size`, lid speed `lid` and Reynolds number `re`
 /// with Ghia's Re = 100 table; `None` unless Re is 100 within 0.5%.
-pub fn lid_driven_errors<K: Kernel>(kernel: &K, pos: &[Vector], vel: &[Vector], size: f64, lid: f64, re: f64) -> Option<LidDrivenErrors> {
+pub fn lid_driven_errors<K: Kernel>(
+    kernel: &K,
+    pos: &[Vector],
+    vel: &[Vector],
+    size: f64,
+    lid: f64,
+    re: f64,
+) -> Option<LidDrivenErrors> {
     if (re / 100.0 - 1.0).abs() > 5e-3 {
         return None;
     }

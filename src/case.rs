@@ -356,7 +356,10 @@ pub fn line_of(text: &str, key: &str) -> Option<usize> {
                 count += usize::from(inside);
                 continue;
             }
-            if inside && count == index + 1 && line.split_once('=').is_some_and(|(k, _)| k.trim() == leaf) {
+            if inside
+                && count == index + 1
+                && line.split_once('=').is_some_and(|(k, _)| k.trim() == leaf)
+            {
                 return Some(n + 1);
             }
         }
@@ -431,26 +434,42 @@ fn locate(text: &str, e: &toml::de::Error) -> CaseError {
     let line = e.span().map(|s| text[..s.start].matches('\n').count() + 1);
     let (key, value) = line.and_then(|l| key_at(text, l)).unwrap_or_default();
     let all = entries(text);
-    let quoted = |prefix: &str| message.strip_prefix(prefix).and_then(|m| m.split('`').next()).map(str::to_string);
+    let quoted = |prefix: &str| {
+        message.strip_prefix(prefix).and_then(|m| m.split('`').next()).map(str::to_string)
+    };
     let table_of = |k: &str| k.rsplit_once('.').map_or(String::new(), |(t, _)| t.to_string());
     let at = line.unwrap_or(1);
     if let Some(field) = quoted("unknown field `") {
         // The first entry at or after the reported line whose last part is the field.
-        if let Some((l, k, v)) = all.iter().find(|(l, k, _)| *l >= at && k.rsplit('.').next() == Some(field.as_str())) {
+        if let Some((l, k, v)) =
+            all.iter().find(|(l, k, _)| *l >= at && k.rsplit('.').next() == Some(field.as_str()))
+        {
             return CaseError { key: k.clone(), value: v.clone(), line: Some(*l), message };
         }
     }
     if let Some(field) = quoted("missing field `") {
         // The table the parser was in: the header at or before the reported line.
-        let table = all.iter().filter(|(l, _, v)| *l <= at.max(1) + 1 && v.is_empty()).last().map(|(_, k, _)| k.clone()).unwrap_or_default();
+        let table = all
+            .iter()
+            .filter(|(l, _, v)| *l <= at.max(1) + 1 && v.is_empty())
+            .last()
+            .map(|(_, k, _)| k.clone())
+            .unwrap_or_default();
         let header = all.iter().find(|(_, k, v)| *k == table && v.is_empty()).map(|(l, _, _)| *l);
         let key = if table.is_empty() { field } else { format!("{table}.{field}") };
-        return CaseError { key, value: String::new(), line: header, message: format!("{message} (required)") };
+        return CaseError {
+            key,
+            value: String::new(),
+            line: header,
+            message: format!("{message} (required)"),
+        };
     }
     if message.starts_with("duplicate key") {
         // The second time the key is written.
         let table = table_of(&key);
-        if let Some((l, k, v)) = all.iter().filter(|(_, k, v)| !v.is_empty() && table_of(k) == table && *k == key).nth(1) {
+        if let Some((l, k, v)) =
+            all.iter().filter(|(_, k, v)| !v.is_empty() && table_of(k) == table && *k == key).nth(1)
+        {
             return CaseError { key: k.clone(), value: v.clone(), line: Some(*l), message };
         }
     }

@@ -13,13 +13,16 @@ pub fn defaulted_keys(case: &Case, text: &str, overridden: &[String]) -> Vec<Str
     let Ok(effective) = toml::to_string(case) else { return Vec::new() };
     let Ok(table) = effective.parse::<toml::Table>() else { return Vec::new() };
     let mut out = Vec::new();
-    let mut stack: Vec<(String, &toml::Value)> = table.iter().map(|(k, v)| (k.clone(), v)).collect();
+    let mut stack: Vec<(String, &toml::Value)> =
+        table.iter().map(|(k, v)| (k.clone(), v)).collect();
     while let Some((key, v)) = stack.pop() {
         match v {
             toml::Value::Table(t) => stack.extend(t.iter().map(|(k, x)| (format!("{key}.{k}"), x))),
             // Arrays of tables (regions) are written whole or not at all.
             toml::Value::Array(_) if key.starts_with("regions") => {}
-            other if crate::case::line_of(text, &key).is_none() && !overridden.contains(&key) => out.push(format!("{key} = {other}")),
+            other if crate::case::line_of(text, &key).is_none() && !overridden.contains(&key) => {
+                out.push(format!("{key} = {other}"))
+            }
             _ => {}
         }
     }
@@ -33,7 +36,10 @@ pub fn unused_keys(prm: &Params, text: &str) -> Vec<String> {
     use crate::physics::{BodyForce, EquationOfState};
     let adiabatic = prm.thermal && prm.walls.iter().any(|w| w.temperature.is_none());
     let reads_t0 = matches!(prm.body, BodyForce::Boussinesq { .. })
-        || matches!(prm.eos, Some(EquationOfState::Modified { .. } | EquationOfState::ThermalExpansion { .. }));
+        || matches!(
+            prm.eos,
+            Some(EquationOfState::Modified { .. } | EquationOfState::ThermalExpansion { .. })
+        );
     [("thermal.adiabatic_walls", !adiabatic), ("thermal.reference_temperature", !reads_t0)]
         .into_iter()
         .filter(|&(key, unused)| unused && crate::case::line_of(text, key).is_some())
@@ -51,33 +57,85 @@ pub fn describe(case: &Case, prm: &Params, text: &str, overridden: &[String]) ->
         if !case.title.is_empty() {
             writeln!(s, "case: {}", case.title)?;
         }
-        writeln!(s, "particles: {} ({} fluid {} x {}, {} wall in {} layers)", p.len(), fluid, prm.nx, prm.ny, p.len() - fluid, prm.wall_layers)?;
+        writeln!(
+            s,
+            "particles: {} ({} fluid {} x {}, {} wall in {} layers)",
+            p.len(),
+            fluid,
+            prm.nx,
+            prm.ny,
+            p.len() - fluid,
+            prm.wall_layers
+        )?;
         if prm.periodic_y {
             writeln!(s, "periodic along y with period {} m", prm.height)?;
         }
-        writeln!(s, "spacing dx = {:.6e} m, h = {:.6e} m, support = {:.6e} m, kernel {:?}", prm.dx, prm.h, prm.support, prm.kernel)?;
-        writeln!(s, "particle mass = {:.6e} kg per unit depth, lattice number density = {:.6e} 1/m^2", prm.mass, prm.n0)?;
-        writeln!(s, "fluid: rho0 = {} kg/m^3, mu = {:.6e} Pa s, nu = {:.6e} m^2/s", prm.rho0, prm.mu, prm.nu)?;
+        writeln!(
+            s,
+            "spacing dx = {:.6e} m, h = {:.6e} m, support = {:.6e} m, kernel {:?}",
+            prm.dx, prm.h, prm.support, prm.kernel
+        )?;
+        writeln!(
+            s,
+            "particle mass = {:.6e} kg per unit depth, lattice number density = {:.6e} 1/m^2",
+            prm.mass, prm.n0
+        )?;
+        writeln!(
+            s,
+            "fluid: rho0 = {} kg/m^3, mu = {:.6e} Pa s, nu = {:.6e} m^2/s",
+            prm.rho0, prm.mu, prm.nu
+        )?;
         if prm.thermal {
-            writeln!(s, "       k = {:.6e} W/(m K), c_p = {} J/(kg K), a = {:.6e} m^2/s, beta = {:.6e} 1/K", prm.k, prm.cp, prm.alpha, prm.beta)?;
-            writeln!(s, "groups: Ra = {:.6e}, Pr = {:.6}, L = {} m, dT = {} K, g = {} m/s^2", prm.rayleigh, prm.prandtl, prm.length, prm.delta_t, prm.gravity)?;
+            writeln!(
+                s,
+                "       k = {:.6e} W/(m K), c_p = {} J/(kg K), a = {:.6e} m^2/s, beta = {:.6e} 1/K",
+                prm.k, prm.cp, prm.alpha, prm.beta
+            )?;
+            writeln!(
+                s,
+                "groups: Ra = {:.6e}, Pr = {:.6}, L = {} m, dT = {} K, g = {} m/s^2",
+                prm.rayleigh, prm.prandtl, prm.length, prm.delta_t, prm.gravity
+            )?;
         }
         for g in &prm.regions {
-            writeln!(s, "region x [{}, {}] y [{}, {}] m: k = {:.6e} W/(m K)", g.lo.x, g.hi.x, g.lo.y, g.hi.y, g.k)?;
+            writeln!(
+                s,
+                "region x [{}, {}] y [{}, {}] m: k = {:.6e} W/(m K)",
+                g.lo.x, g.hi.x, g.lo.y, g.hi.y, g.k
+            )?;
         }
         if prm.wall_speed > 0.0 && prm.nu > 0.0 {
-            writeln!(s, "groups: Re = U L/nu = {:.6e} with the wall speed U = {} m/s, L = {} m", prm.wall_speed * prm.length / prm.nu, prm.wall_speed, prm.length)?;
+            writeln!(
+                s,
+                "groups: Re = U L/nu = {:.6e} with the wall speed U = {} m/s, L = {} m",
+                prm.wall_speed * prm.length / prm.nu,
+                prm.wall_speed,
+                prm.length
+            )?;
         }
         if prm.flow {
-            let unit = if prm.alpha > 0.0 { format!("; benchmark unit a/L = {:.6e} m/s", prm.alpha / prm.length) } else { String::new() };
+            let unit = if prm.alpha > 0.0 {
+                format!("; benchmark unit a/L = {:.6e} m/s", prm.alpha / prm.length)
+            } else {
+                String::new()
+            };
             writeln!(s, "velocity scale {:.6e} m/s (the larger of sqrt(g beta dT L) and the wall speed){unit}", prm.velocity_scale)?;
-            writeln!(s, "sound speed c0 = {:.6e} m/s (Mach {:.3} at the velocity scale)", prm.c0, prm.velocity_scale / prm.c0)?;
+            writeln!(
+                s,
+                "sound speed c0 = {:.6e} m/s (Mach {:.3} at the velocity scale)",
+                prm.c0,
+                prm.velocity_scale / prm.c0
+            )?;
         }
         if let Some(crate::physics::EquationOfState::Modified { rho0, beta, .. }) = prm.eos {
             // At fixed p, rho - rho0 scales with 1/(1 + beta (T - T0)): an effective expansion
             // beta (rho - rho0)/rho, with rho the local density (mean: the fill density).
             let b_eff = beta * (1.0 - rho0 / prm.rho0);
-            let ra_eff = if prm.nu > 0.0 && prm.alpha > 0.0 { prm.gravity * b_eff * prm.delta_t * prm.length.powi(3) / (prm.nu * prm.alpha) } else { 0.0 };
+            let ra_eff = if prm.nu > 0.0 && prm.alpha > 0.0 {
+                prm.gravity * b_eff * prm.delta_t * prm.length.powi(3) / (prm.nu * prm.alpha)
+            } else {
+                0.0
+            };
             writeln!(s, "modified EOS: effective expansion beta_eos (1 - rho0_eos/rho) = {b_eff:.4e} 1/K at the mean density, effective Ra = {ra_eff:.4e} (varies with depth as rho - rho0_eos; hydrostatic compression g H/c0^2 = {:.3})", prm.gravity * prm.height / (prm.c0 * prm.c0))?;
         }
         if let Some(crate::physics::EquationOfState::ThermalExpansion { beta, .. }) = prm.eos {
@@ -92,17 +150,31 @@ pub fn describe(case: &Case, prm: &Params, text: &str, overridden: &[String]) ->
         writeln!(s, "run: end time {:.4e} s (about {:.0} steps at {:.4e} s), snapshots every {:.4e} s, steady window {:.4e} s{}",
             prm.end_time, prm.end_time / dt, dt, prm.output_interval, prm.steady_window,
             if prm.stop_at_steady { ", stops when steady" } else { "" })?;
-        writeln!(s, "walls: {}", if prm.walls.is_empty() { "none".to_string() } else {
-            prm.walls.iter().map(|w| {
-                let thermal = match w.temperature {
-                    Some(t) => format!(" isothermal {t} K"),
-                    None if prm.thermal => " adiabatic".to_string(),
-                    None => String::new(),
-                };
-                let motion = if w.velocity.norm() > 0.0 { format!(" sliding at {:?} m/s", w.velocity.as_slice()) } else { " at rest".to_string() };
-                format!("{}{thermal}{motion}", w.side)
-            }).collect::<Vec<_>>().join(", ")
-        })?;
+        writeln!(
+            s,
+            "walls: {}",
+            if prm.walls.is_empty() {
+                "none".to_string()
+            } else {
+                prm.walls
+                    .iter()
+                    .map(|w| {
+                        let thermal = match w.temperature {
+                            Some(t) => format!(" isothermal {t} K"),
+                            None if prm.thermal => " adiabatic".to_string(),
+                            None => String::new(),
+                        };
+                        let motion = if w.velocity.norm() > 0.0 {
+                            format!(" sliding at {:?} m/s", w.velocity.as_slice())
+                        } else {
+                            " at rest".to_string()
+                        };
+                        format!("{}{thermal}{motion}", w.side)
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        )?;
         writeln!(s, "active effects: {}", prm.effects().join(", "))?;
         writeln!(s, "pipeline stages: {}", Pipeline::new(prm).names().join(" -> "))?;
         let unused = unused_keys(prm, text);

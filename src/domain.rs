@@ -5,9 +5,9 @@
 
 use crate::exact_sum::ExactSum;
 use crate::particles::{Field, Particles};
+use mpi::collective::{CommunicatorCollectives, SystemOperation};
 use mpi::point_to_point::{Destination, Source};
 use mpi::topology::{Communicator, SimpleCommunicator};
-use mpi::collective::{CommunicatorCollectives, SystemOperation};
 use std::cell::Cell;
 use std::time::{Duration, Instant};
 
@@ -143,7 +143,12 @@ impl MpiDomain {
     pub fn new(comm: SimpleCommunicator, cuts: &[f64], width: f64) -> anyhow::Result<Self> {
         let rank = comm.rank() as usize;
         let size = comm.size() as usize;
-        anyhow::ensure!(cuts.len() + 1 == size, "need {} strip boundaries, got {}", size - 1, cuts.len());
+        anyhow::ensure!(
+            cuts.len() + 1 == size,
+            "need {} strip boundaries, got {}",
+            size - 1,
+            cuts.len()
+        );
         let (lo, hi) = Self::strip_of(cuts, rank);
         for w in cuts.windows(2) {
             anyhow::ensure!(
@@ -153,7 +158,18 @@ impl MpiDomain {
                 width
             );
         }
-        Ok(Self { comm, rank, size, lo, hi, width, send: [Vec::new(), Vec::new()], recv: [(0, 0); 2], halo_words: 0, mpi_time: Cell::default() })
+        Ok(Self {
+            comm,
+            rank,
+            size,
+            lo,
+            hi,
+            width,
+            send: [Vec::new(), Vec::new()],
+            recv: [(0, 0); 2],
+            halo_words: 0,
+            mpi_time: Cell::default(),
+        })
     }
 
     /// Rank `rank`'s strip [lo, hi) between the boundaries `cuts` (the outer strips are open).
@@ -191,10 +207,7 @@ impl MpiDomain {
     }
 
     fn neighbours(&self) -> [Option<usize>; 2] {
-        [
-            (self.rank > 0).then(|| self.rank - 1),
-            (self.rank + 1 < self.size).then(|| self.rank + 1),
-        ]
+        [(self.rank > 0).then(|| self.rank - 1), (self.rank + 1 < self.size).then(|| self.rank + 1)]
     }
 
     /// Wall time this rank has spent inside the domain's MPI calls (migration, halo exchange
@@ -217,23 +230,30 @@ impl MpiDomain {
     fn swap(&self, out: &[Vec<f64>; 2], tag: i32) -> [Vec<f64>; 2] {
         let nbrs = self.neighbours();
         let mut got = [Vec::new(), Vec::new()];
-        self.in_mpi(|| mpi::request::scope(|scope| {
-            let mut reqs = Vec::new();
-            for side in 0..2 {
-                if let Some(r) = nbrs[side] {
-                    reqs.push(self.comm.process_at_rank(r as i32).immediate_send_with_tag(scope, &out[side][..], tag));
+        self.in_mpi(|| {
+            mpi::request::scope(|scope| {
+                let mut reqs = Vec::new();
+                for side in 0..2 {
+                    if let Some(r) = nbrs[side] {
+                        reqs.push(self.comm.process_at_rank(r as i32).immediate_send_with_tag(
+                            scope,
+                            &out[side][..],
+                            tag,
+                        ));
+                    }
                 }
-            }
-            for side in 0..2 {
-                if let Some(r) = nbrs[side] {
-                    let (v, _) = self.comm.process_at_rank(r as i32).receive_vec_with_tag::<f64>(tag);
-                    got[side] = v;
+                for side in 0..2 {
+                    if let Some(r) = nbrs[side] {
+                        let (v, _) =
+                            self.comm.process_at_rank(r as i32).receive_vec_with_tag::<f64>(tag);
+                        got[side] = v;
+                    }
                 }
-            }
-            for r in reqs {
-                r.wait();
-            }
-        }));
+                for r in reqs {
+                    r.wait();
+                }
+            })
+        });
         got
     }
 }
@@ -327,7 +347,11 @@ impl Domain for MpiDomain {
         self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_REFRESH);
         for side in 0..2 {
-            debug_assert_eq!(got[side].len(), self.recv[side].1 * p.width(fields), "a refresh of as many halo copies as the exchange made");
+            debug_assert_eq!(
+                got[side].len(),
+                self.recv[side].1 * p.width(fields),
+                "a refresh of as many halo copies as the exchange made"
+            );
             p.set_packed(self.recv[side].0, fields, &got[side]);
         }
     }
@@ -346,10 +370,13 @@ impl Domain for MpiDomain {
         if self.size == 1 {
             return;
         }
-        let mine: Vec<u64> = sums.iter().flat_map(|s| {
-            let r = s.raw() as u128;
-            [r as u64, (r >> 64) as u64]
-        }).collect();
+        let mine: Vec<u64> = sums
+            .iter()
+            .flat_map(|s| {
+                let r = s.raw() as u128;
+                [r as u64, (r >> 64) as u64]
+            })
+            .collect();
         let mut all = vec![0u64; mine.len() * self.size];
         self.in_mpi(|| self.comm.all_gather_into(&mine[..], &mut all[..]));
         for s in sums.iter_mut() {
@@ -369,7 +396,11 @@ impl Domain for MpiDomain {
     }
     fn gather_root(&self, words: &[f64]) -> Vec<f64> {
         let all = self.gather_all(words);
-        if self.rank == 0 { all } else { Vec::new() }
+        if self.rank == 0 {
+            all
+        } else {
+            Vec::new()
+        }
     }
     fn halo_words(&self) -> u64 {
         self.halo_words

@@ -1,7 +1,10 @@
 //! `thermosph run`: set up, decompose into strips, integrate to steady state or the end time,
 //! write snapshots and `summary.json`, and print the result next to the benchmark.
 
-use crate::benchmark::{centre_line_maxima, lid_driven_errors, near_centre_lines, reference_for, CentreLineMaxima, LidDrivenErrors, Reference};
+use crate::benchmark::{
+    centre_line_maxima, lid_driven_errors, near_centre_lines, reference_for, CentreLineMaxima,
+    LidDrivenErrors, Reference,
+};
 use crate::domain::{Domain, MpiDomain};
 use crate::guards::GuardStop;
 use crate::math::{Vector, DIM};
@@ -9,9 +12,9 @@ use crate::output::SnapshotWriter;
 use crate::params::Params;
 use crate::particles::{Field, Particles, FLUID};
 use crate::progress::Progress;
-use crate::{restart, stop};
 use crate::setup::{initial_particles_where, initial_x, particle_count};
 use crate::solver::{Solver, SolverState};
+use crate::{restart, stop};
 use anyhow::{Context, Result};
 use mpi::topology::{Communicator, SimpleCommunicator};
 use serde::Serialize;
@@ -125,11 +128,17 @@ pub struct RunOptions {
 }
 
 /// Run a case on the ranks of `comm`.
-pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunOptions) -> Result<Summary> {
+pub fn run(
+    comm: SimpleCommunicator,
+    prm: Params,
+    case_text: String,
+    opts: &RunOptions,
+) -> Result<Summary> {
     let rank = comm.rank() as usize;
     let size = comm.size() as usize;
     if rank == 0 {
-        std::fs::create_dir_all(&opts.out).with_context(|| format!("creating {}", opts.out.display()))?;
+        std::fs::create_dir_all(&opts.out)
+            .with_context(|| format!("creating {}", opts.out.display()))?;
     }
     let total = particle_count(&prm) as u64;
     let restart = match opts.restart.as_deref() {
@@ -138,9 +147,12 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
             let empty = initial_particles_where(&prm, |_| false);
             match which {
                 "latest" => {
-                    let (r, skipped) = restart::latest(&opts.out, &case_text, &empty, total, &comm)?;
+                    let (r, skipped) =
+                        restart::latest(&opts.out, &case_text, &empty, total, &comm)?;
                     if rank == 0 {
-                        skipped.iter().for_each(|s| eprintln!("thermosph: not restarting from {s}"));
+                        skipped
+                            .iter()
+                            .for_each(|s| eprintln!("thermosph: not restarting from {s}"));
                     }
                     Some(r)
                 }
@@ -166,23 +178,36 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let (mut solver, mut writer, mut next_output) = match state {
         None => {
             let mut solver = Solver::new(prm.clone(), mine, domain)?;
-            let mut writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, Vec::new(), 0.0);
+            let mut writer =
+                SnapshotWriter::new(&opts.out, total, case_text, &solver.p, Vec::new(), 0.0);
             let (comm, p, state) = to_write(&mut solver);
             writer.snapshot(comm, p, state, prm.output_interval)?;
             (solver, writer, prm.output_interval)
         }
         Some(state) => {
             let solver = Solver::resume(prm.clone(), mine, domain, &state.solver)?;
-            let writer = SnapshotWriter::new(&opts.out, total, case_text, &solver.p, state.snapshots, state.wall_seconds);
+            let writer = SnapshotWriter::new(
+                &opts.out,
+                total,
+                case_text,
+                &solver.p,
+                state.snapshots,
+                state.wall_seconds,
+            );
             if rank == 0 {
-                eprintln!("thermosph: continuing from {} at step {}", restarted_from.as_ref().expect("restarted").display(), solver.step);
+                eprintln!(
+                    "thermosph: continuing from {} at step {}",
+                    restarted_from.as_ref().expect("restarted").display(),
+                    solver.step
+                );
             }
             (solver, writer, state.next_output)
         }
     };
     let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
     let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
-    let (start, first_step, ticks_start, queued_start) = (Instant::now(), solver.step, machine_cpu_ticks(), run_queue_seconds());
+    let (start, first_step, ticks_start, queued_start) =
+        (Instant::now(), solver.step, machine_cpu_ticks(), run_queue_seconds());
     let comm_start = solver.domain.inner.communication_time();
     // With `opts.timing`: each step's wall seconds and seconds in the domain's MPI calls on
     // this rank.
@@ -190,7 +215,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let mut steady = solver.is_steady();
     let mut stopped_by = None;
     while solver.time < prm.end_time && solver.step < max_steps && !(steady && prm.stop_at_steady) {
-        let (step_start, comm_at_step_start) = (Instant::now(), solver.domain.inner.communication_time());
+        let (step_start, comm_at_step_start) =
+            (Instant::now(), solver.domain.inner.communication_time());
         if let Err(e) = solver.advance() {
             // A guard stops every rank at once: the state it tripped on is kept for inspection.
             if e.is::<GuardStop>() {
@@ -211,7 +237,10 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
             writer.checkpoint(comm, p, state, next_output, prm.keep_checkpoints)?;
         }
         if opts.timing {
-            step_timing.extend([step_start.elapsed().as_secs_f64(), (solver.domain.inner.communication_time() - comm_at_step_start).as_secs_f64()]);
+            step_timing.extend([
+                step_start.elapsed().as_secs_f64(),
+                (solver.domain.inner.communication_time() - comm_at_step_start).as_secs_f64(),
+            ]);
         }
         if let Some(reason) = stop {
             stopped_by = Some(reason.to_string());
@@ -227,10 +256,17 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         _ => f64::NAN,
     };
     // Each rank's (seconds in MPI calls, share waiting for a CPU), in one gather.
-    let per_rank = solver.domain.gather_root(&[(solver.domain.inner.communication_time() - comm_start).as_secs_f64(), queued]);
+    let per_rank = solver.domain.gather_root(&[
+        (solver.domain.inner.communication_time() - comm_start).as_secs_f64(),
+        queued,
+    ]);
     let communication_seconds: Vec<f64> = per_rank.iter().step_by(2).copied().collect();
     let run_queue_fraction: Vec<f64> = per_rank.iter().skip(1).step_by(2).copied().collect();
-    let run_queue_fraction = if run_queue_fraction.iter().all(|q| q.is_finite()) { run_queue_fraction } else { Vec::new() };
+    let run_queue_fraction = if run_queue_fraction.iter().all(|q| q.is_finite()) {
+        run_queue_fraction
+    } else {
+        Vec::new()
+    };
     if opts.timing {
         let gathered = solver.domain.gather_root(&step_timing);
         if rank == 0 {
@@ -256,12 +292,18 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
     let (maxima, lid_driven) = if p.vel.is_some() {
         let mut words = Vec::new();
         for i in 0..p.n_owned {
-            if p.kind[i] == FLUID && near_centre_lines(&p.pos[i], prm.width, prm.height, prm.support).contains(&true) {
+            if p.kind[i] == FLUID
+                && near_centre_lines(&p.pos[i], prm.width, prm.height, prm.support).contains(&true)
+            {
                 p.pack(i, &[Field::Gid, Field::Position, Field::Velocity], &mut words);
             }
         }
         let gathered = solver.domain.gather_root(&words);
-        if rank == 0 { centre_lines(&prm, &gathered) } else { (CentreLineMaxima::default(), None) }
+        if rank == 0 {
+            centre_lines(&prm, &gathered)
+        } else {
+            (CentreLineMaxima::default(), None)
+        }
     } else {
         (CentreLineMaxima::default(), None)
     };
@@ -305,7 +347,8 @@ pub fn run(comm: SimpleCommunicator, prm: Params, case_text: String, opts: &RunO
         v_max: maxima.v_max * unit_v,
         x_v_max: maxima.x_v_max / prm.length,
         velocity_unit: 1.0 / unit_v,
-        particle_updates_per_second: fluid as f64 * (solver.step - first_step) as f64 / loop_seconds.max(1e-9),
+        particle_updates_per_second: fluid as f64 * (solver.step - first_step) as f64
+            / loop_seconds.max(1e-9),
         loop_seconds,
         communication_seconds,
         simd: crate::simd::isa().name(),
@@ -345,10 +388,19 @@ fn centre_lines(prm: &Params, gathered: &[f64]) -> (CentreLineMaxima, Option<Lid
     let mut recs: Vec<&[f64]> = gathered.chunks_exact(w).collect();
     recs.sort_by_key(|r| r[0].to_bits());
     let pos: Vec<Vector> = recs.iter().map(|r| Vector::from_column_slice(&r[1..1 + DIM])).collect();
-    let vel: Vec<Vector> = recs.iter().map(|r| Vector::from_column_slice(&r[1 + DIM..1 + 2 * DIM])).collect();
+    let vel: Vec<Vector> =
+        recs.iter().map(|r| Vector::from_column_slice(&r[1 + DIM..1 + 2 * DIM])).collect();
     let moving: Vec<_> = prm.walls.iter().filter(|w| w.velocity.norm() > 0.0).collect();
     let lid = match moving.as_slice() {
-        [top] if top.side == "top" && top.velocity.x > 0.0 && !prm.thermal && prm.width == prm.height && prm.nu > 0.0 => Some(top.velocity.x),
+        [top]
+            if top.side == "top"
+                && top.velocity.x > 0.0
+                && !prm.thermal
+                && prm.width == prm.height
+                && prm.nu > 0.0 =>
+        {
+            Some(top.velocity.x)
+        }
         _ => None,
     };
     crate::with_kernel!(prm.kernel, prm.h, k => (
@@ -372,7 +424,13 @@ fn status_bytes(key: &str) -> u64 {
 /// by the hypervisor, all states); None where unknown.
 fn machine_cpu_ticks() -> Option<(u64, u64)> {
     let stat = std::fs::read_to_string("/proc/stat").ok()?;
-    let ticks: Vec<u64> = stat.lines().next()?.strip_prefix("cpu ")?.split_whitespace().map(|t| t.parse().ok()).collect::<Option<_>>()?;
+    let ticks: Vec<u64> = stat
+        .lines()
+        .next()?
+        .strip_prefix("cpu ")?
+        .split_whitespace()
+        .map(|t| t.parse().ok())
+        .collect::<Option<_>>()?;
     Some((*ticks.get(7)?, ticks.iter().sum()))
 }
 
@@ -386,7 +444,13 @@ fn write_timing(path: &Path, first_step: u64, ranks: usize, gathered: &[f64]) ->
     csv += "\n";
     for k in 0..steps {
         csv += &(first_step + 1 + k as u64).to_string();
-        (0..ranks).for_each(|r| csv += &format!(",{:.9},{:.9}", gathered[2 * (r * steps + k)], gathered[2 * (r * steps + k) + 1]));
+        (0..ranks).for_each(|r| {
+            csv += &format!(
+                ",{:.9},{:.9}",
+                gathered[2 * (r * steps + k)],
+                gathered[2 * (r * steps + k) + 1]
+            )
+        });
         csv += "\n";
     }
     std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
@@ -401,8 +465,10 @@ fn run_queue_seconds() -> Option<f64> {
 
 fn write_json(path: &Path, s: &Summary) -> Result<()> {
     let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(s)?).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::write(&tmp, serde_json::to_string_pretty(s)?)
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
@@ -411,7 +477,8 @@ fn stage_shares(s: &Summary) -> String {
     let total: f64 = s.stage_seconds.values().sum();
     let mut v: Vec<(&String, &f64)> = s.stage_seconds.iter().collect();
     v.sort_by(|a, b| b.1.total_cmp(a.1));
-    let parts: Vec<String> = v.iter().map(|(n, t)| format!("{n} {:.1}%", 100.0 * **t / total.max(1e-300))).collect();
+    let parts: Vec<String> =
+        v.iter().map(|(n, t)| format!("{n} {:.1}%", 100.0 * **t / total.max(1e-300))).collect();
     format!("time by stage: {}\n", parts.join(", "))
 }
 
@@ -423,11 +490,27 @@ pub fn report(s: &Summary) -> String {
     );
     out += &stage_shares(s);
     if s.ranks > 1 {
-        let shares: Vec<String> = s.communication_seconds.iter().enumerate().map(|(r, c)| format!("rank {r} {:.1}%", 100.0 * c / s.loop_seconds.max(1e-9))).collect();
-        out += &format!("time loop in the decomposition's MPI calls (transfers and waiting): {}\n", shares.join(", "));
+        let shares: Vec<String> = s
+            .communication_seconds
+            .iter()
+            .enumerate()
+            .map(|(r, c)| format!("rank {r} {:.1}%", 100.0 * c / s.loop_seconds.max(1e-9)))
+            .collect();
+        out += &format!(
+            "time loop in the decomposition's MPI calls (transfers and waiting): {}\n",
+            shares.join(", ")
+        );
         if !s.run_queue_fraction.is_empty() {
-            let queued: Vec<String> = s.run_queue_fraction.iter().enumerate().map(|(r, q)| format!("rank {r} {:.1}%", 100.0 * q)).collect();
-            out += &format!("time loop waiting for a CPU held by other threads or processes: {}\n", queued.join(", "));
+            let queued: Vec<String> = s
+                .run_queue_fraction
+                .iter()
+                .enumerate()
+                .map(|(r, q)| format!("rank {r} {:.1}%", 100.0 * q))
+                .collect();
+            out += &format!(
+                "time loop waiting for a CPU held by other threads or processes: {}\n",
+                queued.join(", ")
+            );
         }
     }
     if let Some(why) = &s.stopped_by {
@@ -437,14 +520,19 @@ pub fn report(s: &Summary) -> String {
         out += &format!("lid-driven cavity Re = {:.1}: RMS centre-line error against Ghia et al. 1982: u {:.4}, v {:.4} (lid speed units)\n", l.reynolds, l.l2_u, l.l2_v);
     }
     if s.rayleigh == 0.0 {
-        out += &format!("u_max {:.4} at y {:.4}, v_max {:.4} at x {:.4} (in units of {:.4e} m/s)\n", s.u_max, s.y_u_max, s.v_max, s.x_v_max, s.velocity_unit);
+        out += &format!(
+            "u_max {:.4} at y {:.4}, v_max {:.4} at x {:.4} (in units of {:.4e} m/s)\n",
+            s.u_max, s.y_u_max, s.v_max, s.x_v_max, s.velocity_unit
+        );
         out += &format!("particle updates per second: {:.3e}\n", s.particle_updates_per_second);
         return out;
     }
     out += &format!("Ra = {:.4e}  Pr = {:.4}\n", s.rayleigh, s.prandtl);
     out += "               thermosph   de Vahl Davis   error\n";
     let row = |name: &str, got: f64, want: Option<f64>| match want {
-        Some(w) => format!("{name:<14} {got:>9.4}   {w:>13.4}   {:>+6.2}%\n", 100.0 * (got / w - 1.0)),
+        Some(w) => {
+            format!("{name:<14} {got:>9.4}   {w:>13.4}   {:>+6.2}%\n", 100.0 * (got / w - 1.0))
+        }
         None => format!("{name:<14} {got:>9.4}\n"),
     };
     let r = s.reference;
@@ -457,4 +545,3 @@ pub fn report(s: &Summary) -> String {
     out += &format!("particle updates per second: {:.3e}\n", s.particle_updates_per_second);
     out
 }
-

@@ -65,7 +65,11 @@ fn round_to_i128(q: f64) -> i128 {
         -53..=-1 => ((m + (1u64 << (-e - 1))) >> -e) as i128,
         _ => 0,
     };
-    if negative { -magnitude } else { magnitude }
+    if negative {
+        -magnitude
+    } else {
+        magnitude
+    }
 }
 
 #[cfg(test)]
@@ -74,7 +78,35 @@ mod tests {
 
     #[test]
     fn rounding_from_the_bits_is_the_standard_rounding() {
-        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994, 4503599627370495.5, 4503599627370497.0, 9007199254740993.0, 1e-310, f64::MIN_POSITIVE, 2f64.powi(126), -2f64.powi(126), 2f64.powi(127), -2f64.powi(127), 2f64.powi(128), 2f64.powi(127).next_down(), -2f64.powi(127).next_down(), -1e-310, -f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MAX];
+        let mut values = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4503599627370495.5,
+            4503599627370497.0,
+            9007199254740993.0,
+            1e-310,
+            f64::MIN_POSITIVE,
+            2f64.powi(126),
+            -2f64.powi(126),
+            2f64.powi(127),
+            -2f64.powi(127),
+            2f64.powi(128),
+            2f64.powi(127).next_down(),
+            -2f64.powi(127).next_down(),
+            -1e-310,
+            -f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MAX,
+        ];
         // Every exponent of the range with scattered significands, and their halves.
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
         for e in -60..=130 {
@@ -102,5 +134,24 @@ mod tests {
         assert_eq!(a.raw(), b.raw());
         let plain: f64 = xs.iter().sum();
         assert!((a.value() - plain).abs() < 1e-12);
+    }
+
+    /// Terms of order `scale` (here not 1), split between two partial sums as between two
+    /// ranks and joined through `raw` and `add_raw`, give the bits of one sum over them all,
+    /// and its value is the plain sum to the resolution.
+    #[test]
+    fn partial_sums_join_to_the_whole_at_any_scale() {
+        let scale = 3.7e5;
+        let xs: Vec<f64> =
+            (0..1000).map(|i| (((i * 7919) % 1013) as f64 / 1013.0 - 0.4) * scale).collect();
+        let (mut whole, mut first, mut second) =
+            (ExactSum::new(scale), ExactSum::new(scale), ExactSum::new(scale));
+        xs.iter().for_each(|&x| whole.add(x));
+        xs[..400].iter().for_each(|&x| first.add(x));
+        xs[400..].iter().for_each(|&x| second.add(x));
+        first.add_raw(second.raw());
+        assert_eq!(first, whole);
+        let plain: f64 = xs.iter().sum();
+        assert!((whole.value() - plain).abs() < 1e-9 * scale, "{} against {plain}", whole.value());
     }
 }

@@ -39,7 +39,8 @@ pub fn escaped(p: &Particles, prm: &Params) -> Option<String> {
     // False for a NaN or infinite coordinate too.
     let in_box = |x: &Vector| (0..DIM).fold(true, |ok, d| ok & (x[d] > lo[d]) & (x[d] < hi[d]));
     let wall_entered = |x: &Vector| prm.walls.iter().find(|w| w.distance(x) < 0.0);
-    let clear_of_walls = |x: &Vector| prm.walls.iter().fold(true, |ok, w| ok & (w.distance(x) >= 0.0));
+    let clear_of_walls =
+        |x: &Vector| prm.walls.iter().fold(true, |ok, w| ok & (w.distance(x) >= 0.0));
     if all_owned_fluid(p, &p.pos, |x| in_box(x) & clear_of_walls(x)) {
         return None;
     }
@@ -50,9 +51,20 @@ pub fn escaped(p: &Particles, prm: &Params) -> Option<String> {
             None => format!("(position {:?})", x.as_slice()),
         };
         if !in_box(&x) {
-            return Some(format!("in the next drift, fluid particle {} left the domain {}", p.gid[i], state()));
+            return Some(format!(
+                "in the next drift, fluid particle {} left the domain {}",
+                p.gid[i],
+                state()
+            ));
         }
-        wall_entered(&x).map(|w| format!("in the next drift, fluid particle {} entered the {} wall {}", p.gid[i], w.side, state()))
+        wall_entered(&x).map(|w| {
+            format!(
+                "in the next drift, fluid particle {} entered the {} wall {}",
+                p.gid[i],
+                w.side,
+                state()
+            )
+        })
     })
 }
 
@@ -65,9 +77,16 @@ pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
     let finite_vector = |v: &Vector| v.iter().fold(true, |ok, c| ok & c.is_finite());
     let finite_scalar = |v: &f64| v.is_finite();
     let in_bounds = |n: &f64| (*n >= n_lo) & (*n <= n_hi);
-    let all_vectors = |f: &Option<Vec<Vector>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, finite_vector));
-    let all_scalars = |f: &Option<Vec<f64>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, finite_scalar));
-    if all_vectors(&p.vel) & all_vectors(&p.acc) & all_scalars(&p.temp) & all_scalars(&p.energy_rate) & all_owned_fluid(p, &p.n, in_bounds) {
+    let all_vectors =
+        |f: &Option<Vec<Vector>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, finite_vector));
+    let all_scalars =
+        |f: &Option<Vec<f64>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, finite_scalar));
+    if all_vectors(&p.vel)
+        & all_vectors(&p.acc)
+        & all_scalars(&p.temp)
+        & all_scalars(&p.energy_rate)
+        & all_owned_fluid(p, &p.n, in_bounds)
+    {
         return None;
     }
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
@@ -96,5 +115,8 @@ pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
 #[inline(always)]
 fn all_owned_fluid<T>(p: &Particles, field: &[T], ok: impl Fn(&T) -> bool) -> bool {
     let n = p.n_owned;
-    p.kind[..n].iter().zip(&field[..n]).fold(true, |all, (&kind, x)| all & ((kind != FLUID) | ok(x)))
+    p.kind[..n]
+        .iter()
+        .zip(&field[..n])
+        .fold(true, |all, (&kind, x)| all & ((kind != FLUID) | ok(x)))
 }

@@ -199,7 +199,11 @@ pub struct WendlandC4 {
 
 impl Kernel for WendlandC4 {
     fn new(h: f64) -> Self {
-        Self { h, inv_h: 1.0 / h, norm: normalisation(9.0 / (4.0 * pi()), 495.0 / (256.0 * pi()), h) }
+        Self {
+            h,
+            inv_h: 1.0 / h,
+            norm: normalisation(9.0 / (4.0 * pi()), 495.0 / (256.0 * pi()), h),
+        }
     }
     fn support_factor() -> f64 {
         2.0
@@ -259,7 +263,11 @@ impl QuinticSpline {
 
 impl Kernel for QuinticSpline {
     fn new(h: f64) -> Self {
-        Self { h, inv_h: 1.0 / h, norm: normalisation(7.0 / (478.0 * pi()), 1.0 / (120.0 * pi()), h) }
+        Self {
+            h,
+            inv_h: 1.0 / h,
+            norm: normalisation(7.0 / (478.0 * pi()), 1.0 / (120.0 * pi()), h),
+        }
     }
     fn support_factor() -> f64 {
         3.0
@@ -332,7 +340,11 @@ mod tests {
         for i in 1..(k.support() * 100.0) as usize {
             let r = i as f64 * 0.01;
             let fd = (k.w(r + 1e-6) - k.w(r - 1e-6)) / 2e-6;
-            assert!((fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()), "{name}: r={r}: {fd} vs {}", k.dw_dr(r));
+            assert!(
+                (fd - k.dw_dr(r)).abs() < 1e-5 * (1.0 + fd.abs()),
+                "{name}: r={r}: {fd} vs {}",
+                k.dw_dr(r)
+            );
         }
     }
 

@@ -1,9 +1,9 @@
 //! The `thermosph` command line.
 
 use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
 use mpi::collective::CommunicatorCollectives;
 use mpi::topology::Communicator;
-use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use thermosph::guards::GuardStop;
 use thermosph::{case, driver, params};
@@ -56,10 +56,12 @@ fn set_keys(sets: &[String]) -> Vec<String> {
 
 /// The case as parsed, its parameters, its effective TOML (overrides applied) and the file text.
 fn load(path: &PathBuf, sets: &[String]) -> Result<(case::Case, params::Params, String, String)> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let keys = set_keys(sets);
     let c = case::parse(&text, sets).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let prm = params::derive(&c, &text, &keys).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let prm =
+        params::derive(&c, &text, &keys).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let effective = toml::to_string(&c).context("serialising the case")?;
     Ok((c, prm, effective, text))
 }
@@ -91,16 +93,18 @@ fn map_large_buffers_alone() {
 fn main() {
     let cli = Cli::parse();
     match cli.command {
-        Command::Check { case, sets } => match thermosph::simd::init().and_then(|isa| Ok((isa, load(&case, &sets)?))) {
-            Ok((isa, (c, prm, _, text))) => {
-                print!("{}", thermosph::check::describe(&c, &prm, &text, &set_keys(&sets)));
-                println!("instruction set on this machine: {} (of the search and pair terms; THERMOSPH_SIMD picks a less capable one)", isa.name());
+        Command::Check { case, sets } => {
+            match thermosph::simd::init().and_then(|isa| Ok((isa, load(&case, &sets)?))) {
+                Ok((isa, (c, prm, _, text))) => {
+                    print!("{}", thermosph::check::describe(&c, &prm, &text, &set_keys(&sets)));
+                    println!("instruction set on this machine: {} (of the search and pair terms; THERMOSPH_SIMD picks a less capable one)", isa.name());
+                }
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    std::process::exit(2);
+                }
             }
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                std::process::exit(2);
-            }
-        },
+        }
         Command::Run { case, out, max_steps, sets, restart, timing } => {
             map_large_buffers_alone();
             let universe = mpi::initialize().expect("MPI initialises once");
@@ -108,9 +112,16 @@ fn main() {
             thermosph::stop::install();
             let world = universe.world();
             let rank = world.rank();
-            let result = thermosph::simd::init().and_then(|_| load(&case, &sets)).and_then(|(_, prm, text, _)| {
-                driver::run(world.duplicate(), prm, text, &driver::RunOptions { out, max_steps, restart, timing })
-            });
+            let result = thermosph::simd::init().and_then(|_| load(&case, &sets)).and_then(
+                |(_, prm, text, _)| {
+                    driver::run(
+                        world.duplicate(),
+                        prm,
+                        text,
+                        &driver::RunOptions { out, max_steps, restart, timing },
+                    )
+                },
+            );
             match result {
                 Ok(s) => {
                     if rank == 0 {

@@ -66,11 +66,19 @@ impl Rows {
     /// # Safety
     /// The CPU must have `F`'s instruction set.
     #[inline(always)]
-    unsafe fn keep<F: Filter>(&mut self, len: &mut usize, xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM]) {
+    unsafe fn keep<F: Filter>(
+        &mut self,
+        len: &mut usize,
+        xi: &Vector,
+        r2: f64,
+        idx: &[u32],
+        coords: [&[f64]; DIM],
+    ) {
         // The buffers grow ahead of `len` by at least the candidates (and the filter's slack),
         // and by 1/32 at a time, so that they stay close to the pair count.
         if *len + idx.len() + simd::SLACK > self.list.len() {
-            let grown = (self.list.len() + self.list.len() / 32).max(*len + idx.len() + simd::SLACK);
+            let grown =
+                (self.list.len() + self.list.len() / 32).max(*len + idx.len() + simd::SLACK);
             self.list.resize(grown, 0);
             self.w.resize(grown, 0.0);
         }
@@ -155,7 +163,14 @@ impl Neighbours {
     /// The pairs of `pos` within the kernel support that have an owned particle (the first
     /// `n_owned`), and the neighbours of the owned particles that are not `FLUID` by `kind`;
     /// `origin` fixes the global cell grid (cells of edge the support radius).
-    pub fn build<K: Kernel>(kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) -> Self {
+    pub fn build<K: Kernel>(
+        kernel: &K,
+        pos: &[Vector],
+        gid: &[u64],
+        kind: &[Kind],
+        n_owned: usize,
+        origin: Vector,
+    ) -> Self {
         let mut nb = Self::default();
         nb.rebuild(kernel, pos, gid, kind, n_owned, origin);
         nb
@@ -173,12 +188,24 @@ impl Neighbours {
 
     /// `build` into the existing buffers, compiled for the instruction set `simd::isa()`
     /// chose; every set gives bitwise the same lists and kernel values.
-    pub fn rebuild<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
+    pub fn rebuild<K: Kernel>(
+        &mut self,
+        kernel: &K,
+        pos: &[Vector],
+        gid: &[u64],
+        kind: &[Kind],
+        n_owned: usize,
+        origin: Vector,
+    ) {
         // SAFETY: `isa()` takes only a set the CPU has.
         #[cfg(target_arch = "x86_64")]
         match simd::isa() {
-            simd::Isa::Avx512 => return unsafe { self.rebuild_avx512(kernel, pos, gid, kind, n_owned, origin) },
-            simd::Isa::Avx2 => return unsafe { self.rebuild_avx2(kernel, pos, gid, kind, n_owned, origin) },
+            simd::Isa::Avx512 => {
+                return unsafe { self.rebuild_avx512(kernel, pos, gid, kind, n_owned, origin) }
+            }
+            simd::Isa::Avx2 => {
+                return unsafe { self.rebuild_avx2(kernel, pos, gid, kind, n_owned, origin) }
+            }
             simd::Isa::Scalar => {}
         }
         // SAFETY: the scalar filter runs anywhere.
@@ -193,7 +220,15 @@ impl Neighbours {
     /// The CPU must have AVX-512 F and VL and POPCNT.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
-    unsafe fn rebuild_avx512<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
+    unsafe fn rebuild_avx512<K: Kernel>(
+        &mut self,
+        kernel: &K,
+        pos: &[Vector],
+        gid: &[u64],
+        kind: &[Kind],
+        n_owned: usize,
+        origin: Vector,
+    ) {
         self.rebuild_with::<K, simd::Avx512>(kernel, pos, gid, kind, n_owned, origin)
     }
 
@@ -203,7 +238,15 @@ impl Neighbours {
     /// The CPU must have AVX2 and POPCNT.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,popcnt")]
-    unsafe fn rebuild_avx2<K: Kernel>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
+    unsafe fn rebuild_avx2<K: Kernel>(
+        &mut self,
+        kernel: &K,
+        pos: &[Vector],
+        gid: &[u64],
+        kind: &[Kind],
+        n_owned: usize,
+        origin: Vector,
+    ) {
         self.rebuild_with::<K, simd::Avx2>(kernel, pos, gid, kind, n_owned, origin)
     }
 
@@ -212,7 +255,15 @@ impl Neighbours {
     /// # Safety
     /// The CPU must have `F`'s instruction set.
     #[inline(always)]
-    unsafe fn rebuild_with<K: Kernel, F: Filter>(&mut self, kernel: &K, pos: &[Vector], gid: &[u64], kind: &[Kind], n_owned: usize, origin: Vector) {
+    unsafe fn rebuild_with<K: Kernel, F: Filter>(
+        &mut self,
+        kernel: &K,
+        pos: &[Vector],
+        gid: &[u64],
+        kind: &[Kind],
+        n_owned: usize,
+        origin: Vector,
+    ) {
         let radius = kernel.support();
         self.pairs.clear();
         self.walls.clear();
@@ -234,7 +285,10 @@ impl Neighbours {
         // Row by row in cell order: a cell's candidate ranges once for all its particles.
         let rows = stencil_rows();
         let own_row = STENCIL_ROWS / 2;
-        debug_assert_eq!(rows[own_row], [0; DIM], "the particle's own stencil row is the middle one");
+        debug_assert_eq!(
+            rows[own_row], [0; DIM],
+            "the particle's own stencil row is the middle one"
+        );
         let stride: [usize; DIM] = std::array::from_fn(|d| extent[..d].iter().product());
         let r2 = radius * radius;
         let (mut len, mut wall_len) = (0, 0);
@@ -243,7 +297,8 @@ impl Neighbours {
             if members.is_empty() {
                 continue;
             }
-            let ci: [i64; DIM] = std::array::from_fn(|d| ((cell / stride[d]) % extent[d]) as i64 + lo[d]);
+            let ci: [i64; DIM] =
+                std::array::from_fn(|d| ((cell / stride[d]) % extent[d]) as i64 + lo[d]);
             // Each stencil row's candidates: cells x - 1 ..= x + 1 (none outside the grid).
             let stencil: [std::ops::Range<usize>; STENCIL_ROWS] = std::array::from_fn(|k| {
                 let mut first: [i64; DIM] = std::array::from_fn(|d| ci[d] + rows[k][d]);
@@ -261,7 +316,8 @@ impl Neighbours {
                 // The rest of its own stencil row after it, then the later rows.
                 let own = row + 1..stencil[own_row].end;
                 for r in std::iter::once(own).chain(stencil[own_row + 1..].iter().cloned()) {
-                    let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
+                    let coords: [&[f64]; DIM] =
+                        std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
                     self.pairs.keep::<F>(&mut len, &pos[i], r2, &self.sorted[r], coords);
                 }
                 if i >= n_owned {
@@ -278,7 +334,8 @@ impl Neighbours {
                     len = kept;
                 } else if kind[i] != FLUID {
                     for r in stencil.iter().cloned() {
-                        let coords: [&[f64]; DIM] = std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
+                        let coords: [&[f64]; DIM] =
+                            std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
                         self.walls.keep::<F>(&mut wall_len, &pos[i], r2, &self.sorted[r], coords);
                     }
                     self.walls.end_row(wall_len);
@@ -300,7 +357,8 @@ impl Neighbours {
         // The cells of the smallest and largest coordinates bound the grid (the cell index is
         // monotonic in each coordinate). Plain comparisons (the positions are finite) take half
         // the time of nalgebra's `inf`/`sup`.
-        let (mut least, mut most) = (Vector::repeat(f64::INFINITY), Vector::repeat(f64::NEG_INFINITY));
+        let (mut least, mut most) =
+            (Vector::repeat(f64::INFINITY), Vector::repeat(f64::NEG_INFINITY));
         for x in pos {
             for d in 0..DIM {
                 if x[d] < least[d] {
@@ -333,12 +391,16 @@ impl Neighbours {
         let mut first = 0;
         for run in self.linear.chunk_by(|a, b| a == b) {
             let at = &mut self.fill[run[0] as usize];
-            self.sorted[*at..*at + run.len()].iter_mut().zip(first as u32..).for_each(|(s, i)| *s = i);
+            self.sorted[*at..*at + run.len()]
+                .iter_mut()
+                .zip(first as u32..)
+                .for_each(|(s, i)| *s = i);
             *at += run.len();
             first += run.len();
         }
         for k in 0..ncells {
-            self.sorted[self.cell_start[k]..self.cell_start[k + 1]].sort_unstable_by_key(|&j| gid[j as usize]);
+            self.sorted[self.cell_start[k]..self.cell_start[k + 1]]
+                .sort_unstable_by_key(|&j| gid[j as usize]);
         }
         grid
     }
@@ -350,7 +412,13 @@ impl Neighbours {
     /// over sorted input. Results do not depend on storage order. The order is the search's
     /// own sort, in its buffers, so that no memory is taken for it while the lists are held;
     /// the lists are dropped (no rows, `is_built` false) until the next `rebuild`.
-    pub fn cell_order(&mut self, pos: &[Vector], gid: &[u64], origin: Vector, radius: f64) -> &[u32] {
+    pub fn cell_order(
+        &mut self,
+        pos: &[Vector],
+        gid: &[u64],
+        origin: Vector,
+        radius: f64,
+    ) -> &[u32] {
         self.pairs.start.clear();
         self.walls.start.clear();
         self.wall_rows.clear();
@@ -410,11 +478,13 @@ fn stencil_rows() -> Vec<[i64; DIM]> {
     for d in 1..DIM {
         out = out
             .into_iter()
-            .flat_map(|o| (-1..=1).map(move |s| {
-                let mut c = o;
-                c[d] = s;
-                c
-            }))
+            .flat_map(|o| {
+                (-1..=1).map(move |s| {
+                    let mut c = o;
+                    c[d] = s;
+                    c
+                })
+            })
             .collect();
     }
     out.sort_by(|a, b| a.iter().rev().cmp(b.iter().rev()));
@@ -459,10 +529,18 @@ mod tests {
         let mut got = Vec::new();
         for (row, &i) in order.iter().enumerate() {
             let partners: Vec<usize> = nb.row(row).map(|p| p.j).collect();
-            assert!(partners.iter().all(|&j| key(j) > key(i)) && partners.windows(2).all(|w| key(w[0]) < key(w[1])), "row of {i}");
+            assert!(
+                partners.iter().all(|&j| key(j) > key(i))
+                    && partners.windows(2).all(|w| key(w[0]) < key(w[1])),
+                "row of {i}"
+            );
             for p in nb.row(row) {
                 let (w, f) = kernel.w_and_f((pos[i] - pos[p.j]).norm());
-                assert!((p.w - w).abs() <= 1e-12 * w && (p.f - f).abs() <= 1e-12 * f.abs(), "kernel values of ({i}, {})", p.j);
+                assert!(
+                    (p.w - w).abs() <= 1e-12 * w && (p.f - f).abs() <= 1e-12 * f.abs(),
+                    "kernel values of ({i}, {})",
+                    p.j
+                );
             }
             got.extend(partners.into_iter().map(|j| (i.min(j), i.max(j))));
         }
@@ -478,7 +556,8 @@ mod tests {
         let mut seen = Vec::new();
         for (w, entries) in nb.wall_rows() {
             let got: Vec<usize> = entries.map(|p| p.j).collect();
-            let mut want: Vec<usize> = (0..pos.len()).filter(|&j| (pos[w] - pos[j]).norm() < radius).collect();
+            let mut want: Vec<usize> =
+                (0..pos.len()).filter(|&j| (pos[w] - pos[j]).norm() < radius).collect();
             want.sort_by_key(|&j| key(j));
             assert_eq!(got, want, "wall particle {w}");
             seen.push(w);
@@ -502,7 +581,8 @@ mod tests {
         fn permuted<T: Copy>(v: &[T], order: &[u32]) -> Vec<T> {
             order.iter().map(|&k| v[k as usize]).collect()
         }
-        let (pos, gid, kind) = (permuted(&pos, &order), permuted(&gid, &order), permuted(&kind, &order));
+        let (pos, gid, kind) =
+            (permuted(&pos, &order), permuted(&gid, &order), permuted(&kind, &order));
         let n = pos.len();
         nb.rebuild(&k, &pos, &gid, &kind, n, origin);
         assert_eq!(nb.order(), (0..n as u32).collect::<Vec<_>>());
@@ -512,7 +592,19 @@ mod tests {
 
     #[test]
     fn integer_floor_is_floor() {
-        for v in [-2.5, -2.0, -1e-300, -0.0, 0.0, 1e-300, 0.999_999_999_999_999_9, 1.0, 3.5, -7.000_000_000_000_001, 1e15 + 0.5] {
+        for v in [
+            -2.5,
+            -2.0,
+            -1e-300,
+            -0.0,
+            0.0,
+            1e-300,
+            0.999_999_999_999_999_9,
+            1.0,
+            3.5,
+            -7.000_000_000_000_001,
+            1e15 + 0.5,
+        ] {
             assert_eq!(floor(v), v.floor() as i64, "floor({v})");
         }
     }
@@ -529,7 +621,11 @@ mod tests {
         let (pos_r, gid_r, kind_r) = (reversed(&pos), reversed(&gid), reversed(&kind));
         let b = Neighbours::build(&k, &pos_r, &gid_r, &kind_r, n, Vector::zeros());
         let rows = |nb: &Neighbours, gid: &[u64]| -> Vec<(u64, Vec<u64>)> {
-            nb.order().iter().enumerate().map(|(row, &i)| (gid[i as usize], nb.row(row).map(|p| gid[p.j]).collect())).collect()
+            nb.order()
+                .iter()
+                .enumerate()
+                .map(|(row, &i)| (gid[i as usize], nb.row(row).map(|p| gid[p.j]).collect()))
+                .collect()
         };
         assert_eq!(rows(&a, &gid), rows(&b, &gid_r));
     }

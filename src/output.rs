@@ -36,9 +36,25 @@ impl SnapshotWriter {
     /// A writer for `total` particles with the fields of `p`; `case_text` goes into every file
     /// as an attribute; `written` lists the snapshots already written and `wall_before` the wall
     /// time spent (by the run a restart continues).
-    pub fn new(dir: &Path, total: u64, case_text: String, p: &Particles, written: Vec<(String, u64, f64)>, wall_before: f64) -> Self {
-        let fields = p.fields().into_iter().filter_map(|f| p.column(f).map(|c| (f, c.width()))).collect();
-        Self { dir: dir.to_path_buf(), total, case_text, written, fields, wall_before, clock: Instant::now() }
+    pub fn new(
+        dir: &Path,
+        total: u64,
+        case_text: String,
+        p: &Particles,
+        written: Vec<(String, u64, f64)>,
+        wall_before: f64,
+    ) -> Self {
+        let fields =
+            p.fields().into_iter().filter_map(|f| p.column(f).map(|c| (f, c.width()))).collect();
+        Self {
+            dir: dir.to_path_buf(),
+            total,
+            case_text,
+            written,
+            fields,
+            wall_before,
+            clock: Instant::now(),
+        }
     }
 
     /// Wall time of the run so far, over every invocation (s; the slowest rank's, the same on
@@ -52,22 +68,51 @@ impl SnapshotWriter {
 
     /// Write the next snapshot collectively (every rank must call this); `next_output` is the
     /// time of the one after it.
-    pub fn snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64) -> Result<PathBuf> {
+    pub fn snapshot(
+        &mut self,
+        comm: &SimpleCommunicator,
+        p: &Particles,
+        solver: SolverState,
+        next_output: f64,
+    ) -> Result<PathBuf> {
         self.write_snapshot(comm, p, solver, next_output, false)
     }
 
     /// Write the final snapshot of a run a guard stopped, as `snapshot`, marked so that no run
     /// continues from it (`RunState::stopped_by_guard`).
-    pub fn guard_snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64) -> Result<PathBuf> {
+    pub fn guard_snapshot(
+        &mut self,
+        comm: &SimpleCommunicator,
+        p: &Particles,
+        solver: SolverState,
+        next_output: f64,
+    ) -> Result<PathBuf> {
         self.write_snapshot(comm, p, solver, next_output, true)
     }
 
     /// A guard's snapshot is `snap_NNNNNN_guard.h5`, so that a run continued from an earlier
     /// file, which numbers its snapshots from there, does not write over it.
-    fn write_snapshot(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64, stopped_by_guard: bool) -> Result<PathBuf> {
-        let name = format!("snap_{:06}{}.h5", self.written.len(), if stopped_by_guard { "_guard" } else { "" });
+    fn write_snapshot(
+        &mut self,
+        comm: &SimpleCommunicator,
+        p: &Particles,
+        solver: SolverState,
+        next_output: f64,
+        stopped_by_guard: bool,
+    ) -> Result<PathBuf> {
+        let name = format!(
+            "snap_{:06}{}.h5",
+            self.written.len(),
+            if stopped_by_guard { "_guard" } else { "" }
+        );
         self.written.push((name.clone(), solver.step, solver.time));
-        let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm), stopped_by_guard };
+        let state = RunState {
+            solver,
+            next_output,
+            snapshots: self.written.clone(),
+            wall_seconds: self.wall_seconds(comm),
+            stopped_by_guard,
+        };
         let path = self.write(comm, p, &name, &state)?;
         if comm.rank() == 0 {
             self.write_xdmf()?;
@@ -76,18 +121,36 @@ impl SnapshotWriter {
     }
 
     /// Write a checkpoint collectively and delete all but the newest `keep` checkpoints.
-    pub fn checkpoint(&mut self, comm: &SimpleCommunicator, p: &Particles, solver: SolverState, next_output: f64, keep: usize) -> Result<PathBuf> {
+    pub fn checkpoint(
+        &mut self,
+        comm: &SimpleCommunicator,
+        p: &Particles,
+        solver: SolverState,
+        next_output: f64,
+        keep: usize,
+    ) -> Result<PathBuf> {
         let name = format!("checkpoint_{:010}.h5", solver.step);
-        let state = RunState { solver, next_output, snapshots: self.written.clone(), wall_seconds: self.wall_seconds(comm), stopped_by_guard: false };
+        let state = RunState {
+            solver,
+            next_output,
+            snapshots: self.written.clone(),
+            wall_seconds: self.wall_seconds(comm),
+            stopped_by_guard: false,
+        };
         let path = self.write(comm, p, &name, &state)?;
         if comm.rank() == 0 {
             let mut old: Vec<PathBuf> = std::fs::read_dir(&self.dir)?
                 .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|q| q.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("checkpoint_") && n.ends_with(".h5")))
+                .filter(|q| {
+                    q.file_name()
+                        .and_then(|n| n.to_str())
+                        .is_some_and(|n| n.starts_with("checkpoint_") && n.ends_with(".h5"))
+                })
                 .collect();
             old.sort();
             for q in &old[..old.len().saturating_sub(keep)] {
-                std::fs::remove_file(q).with_context(|| format!("removing the old checkpoint {}", q.display()))?;
+                std::fs::remove_file(q)
+                    .with_context(|| format!("removing the old checkpoint {}", q.display()))?;
             }
         }
         comm.barrier();
@@ -97,17 +160,28 @@ impl SnapshotWriter {
     /// Write `name` under a temporary name and rename it into place once complete and closed,
     /// so a run killed at any moment leaves every earlier file whole and no partial file under
     /// a restart file's name.
-    fn write(&self, comm: &SimpleCommunicator, p: &Particles, name: &str, state: &RunState) -> Result<PathBuf> {
+    fn write(
+        &self,
+        comm: &SimpleCommunicator,
+        p: &Particles,
+        name: &str,
+        state: &RunState,
+    ) -> Result<PathBuf> {
         let path = self.dir.join(name);
         let partial = self.dir.join(format!("{name}.partial"));
         let plan = Redistribution::new(comm, p, self.total);
         let mut sum = 0u64;
         comm.all_reduce_into(&self.checksum(p), &mut sum, SystemOperation::sum());
-        let attrs = Attributes { state: serde_json::to_string(state)?, checksum: sum, case_text: &self.case_text };
+        let attrs = Attributes {
+            state: serde_json::to_string(state)?,
+            checksum: sum,
+            case_text: &self.case_text,
+        };
         write_file(comm, &partial, &self.fields, self.total, &plan, p, &state.solver, &attrs)
             .with_context(|| format!("writing {}", partial.display()))?;
         if comm.rank() == 0 {
-            std::fs::rename(&partial, &path).with_context(|| format!("renaming {} into place", partial.display()))?;
+            std::fs::rename(&partial, &path)
+                .with_context(|| format!("renaming {} into place", partial.display()))?;
         }
         comm.barrier();
         Ok(path)
@@ -135,7 +209,10 @@ impl SnapshotWriter {
         let n = self.total;
         let mut x = String::new();
         writeln!(x, "<?xml version=\"1.0\" ?>\n<Xdmf Version=\"3.0\">\n <Domain>")?;
-        writeln!(x, "  <Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">")?;
+        writeln!(
+            x,
+            "  <Grid Name=\"particles\" GridType=\"Collection\" CollectionType=\"Temporal\">"
+        )?;
         for (file, step, time) in &self.written {
             writeln!(x, "   <Grid Name=\"step {step}\" GridType=\"Uniform\">\n    <Time Value=\"{time:e}\"/>")?;
             // One vertex cell per particle, its connectivity the gid dataset (0..n-1 in file
@@ -149,13 +226,21 @@ impl SnapshotWriter {
                 if *f == Field::Position {
                     continue;
                 }
-                let (kind, dims) = if *w == 1 { ("Scalar", format!("{n}")) } else { ("Vector", format!("{n} {w}")) };
+                let (kind, dims) = if *w == 1 {
+                    ("Scalar", format!("{n}"))
+                } else {
+                    ("Vector", format!("{n} {w}"))
+                };
                 let (ty, prec) = match f {
                     Field::Gid => ("UInt", 8),
                     Field::Kind => ("UChar", 1),
                     _ => ("Float", 8),
                 };
-                writeln!(x, "    <Attribute Name=\"{}\" AttributeType=\"{kind}\" Center=\"Node\">", f.name())?;
+                writeln!(
+                    x,
+                    "    <Attribute Name=\"{}\" AttributeType=\"{kind}\" Center=\"Node\">",
+                    f.name()
+                )?;
                 writeln!(x, "     <DataItem Dimensions=\"{dims}\" NumberType=\"{ty}\" Precision=\"{prec}\" Format=\"HDF\">{file}:/{}</DataItem>\n    </Attribute>", f.name())?;
             }
             writeln!(x, "   </Grid>")?;
@@ -190,9 +275,15 @@ impl Redistribution {
         for i in 0..p.n_owned {
             to[starts.partition_point(|&s| s <= p.gid[i]) - 1].push(i);
         }
-        let gids = to.iter().map(|owned| owned.iter().map(|&i| f64::from_bits(p.gid[i])).collect()).collect();
+        let gids = to
+            .iter()
+            .map(|owned| owned.iter().map(|&i| f64::from_bits(p.gid[i])).collect())
+            .collect();
         let start = block_start(comm.rank() as u64);
-        let rows = crate::domain::all_to_all_words(comm, gids).into_iter().map(|g| (g.to_bits() - start) as usize).collect();
+        let rows = crate::domain::all_to_all_words(comm, gids)
+            .into_iter()
+            .map(|g| (g.to_bits() - start) as usize)
+            .collect();
         Self { to, start, count: (block_start(comm.rank() as u64 + 1) - start) as usize, rows }
     }
 
@@ -234,39 +325,63 @@ fn write_file(
     attrs: &Attributes,
 ) -> Result<()> {
     let (start, count) = (plan.start, plan.count);
-    let file = hdf5::File::with_options().with_fapl(|p| p.mpio(comm.as_raw(), None)).create(path)?;
+    let file =
+        hdf5::File::with_options().with_fapl(|p| p.mpio(comm.as_raw(), None)).create(path)?;
     file.new_attr::<u64>().create("step")?.write_scalar(&solver.step)?;
     file.new_attr::<f64>().create("time")?.write_scalar(&solver.time)?;
     file.new_attr::<u64>().create("ranks")?.write_scalar(&(comm.size() as u64))?;
-    let text = |s: &str| s.parse::<VarLenUnicode>().map_err(|e| anyhow::anyhow!("attribute text: {e:?}"));
+    let text =
+        |s: &str| s.parse::<VarLenUnicode>().map_err(|e| anyhow::anyhow!("attribute text: {e:?}"));
     file.new_attr::<VarLenUnicode>().create("case")?.write_scalar(&text(attrs.case_text)?)?;
     file.new_attr::<VarLenUnicode>().create("format")?.write_scalar(&text(restart::FORMAT)?)?;
     file.new_attr::<u64>().create("format_version")?.write_scalar(&restart::FORMAT_VERSION)?;
     file.new_attr::<VarLenUnicode>().create("state")?.write_scalar(&text(&attrs.state)?)?;
     file.new_attr::<u64>().create("checksum")?.write_scalar(&attrs.checksum)?;
     for &(f, fw) in fields {
-        let shape: Vec<usize> = if fw == 1 { vec![total as usize] } else { vec![total as usize, fw] };
+        let shape: Vec<usize> =
+            if fw == 1 { vec![total as usize] } else { vec![total as usize, fw] };
         let block = plan.block(comm, p, f);
         let ds;
         match f {
             Field::Gid => {
                 ds = file.new_dataset::<u64>().shape(shape).create(f.name())?;
                 let data: Vec<u64> = block.iter().map(|x| x.to_bits()).collect();
-                collective_write(&ds, *h5t::H5T_NATIVE_UINT64, start, count, fw, data.as_ptr().cast())?;
+                collective_write(
+                    &ds,
+                    *h5t::H5T_NATIVE_UINT64,
+                    start,
+                    count,
+                    fw,
+                    data.as_ptr().cast(),
+                )?;
             }
             Field::Kind => {
                 ds = file.new_dataset::<u8>().shape(shape).create(f.name())?;
                 let data: Vec<u8> = block.iter().map(|&x| x as u8).collect();
-                collective_write(&ds, *h5t::H5T_NATIVE_UINT8, start, count, fw, data.as_ptr().cast())?;
+                collective_write(
+                    &ds,
+                    *h5t::H5T_NATIVE_UINT8,
+                    start,
+                    count,
+                    fw,
+                    data.as_ptr().cast(),
+                )?;
             }
             _ => {
                 ds = file.new_dataset::<f64>().shape(shape).create(f.name())?;
-                collective_write(&ds, *h5t::H5T_NATIVE_DOUBLE, start, count, fw, block.as_ptr().cast())?;
+                collective_write(
+                    &ds,
+                    *h5t::H5T_NATIVE_DOUBLE,
+                    start,
+                    count,
+                    fw,
+                    block.as_ptr().cast(),
+                )?;
             }
         }
-        ds.new_attr::<VarLenUnicode>()
-            .create("units")?
-            .write_scalar(&f.units().parse::<VarLenUnicode>().map_err(|e| anyhow::anyhow!("{e:?}"))?)?;
+        ds.new_attr::<VarLenUnicode>().create("units")?.write_scalar(
+            &f.units().parse::<VarLenUnicode>().map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        )?;
     }
     file.close()?;
     Ok(())
@@ -275,7 +390,14 @@ fn write_file(
 /// Rows `start..start+count` of `ds` (each `width` wide) from `data`, as one collective MPI-IO
 /// write. hdf5-metno's `write_slice` is an independent MPI-IO write, and compressed datasets
 /// need collective ones, so this goes through hdf5-sys with a collective transfer list.
-fn collective_write(ds: &hdf5::Dataset, mem_type: hdf5_sys::h5i::hid_t, start: u64, count: usize, width: usize, data: *const std::ffi::c_void) -> Result<()> {
+fn collective_write(
+    ds: &hdf5::Dataset,
+    mem_type: hdf5_sys::h5i::hid_t,
+    start: u64,
+    count: usize,
+    width: usize,
+    data: *const std::ffi::c_void,
+) -> Result<()> {
     let rank = if width == 1 { 1 } else { 2 };
     let st: [h5::hsize_t; 2] = [start, 0];
     let cnt: [h5::hsize_t; 2] = [count as u64, width as u64];
@@ -285,7 +407,14 @@ fn collective_write(ds: &hdf5::Dataset, mem_type: hdf5_sys::h5i::hid_t, start: u
         let fspace = h5d::H5Dget_space(ds.id());
         let mspace;
         if count > 0 {
-            h5s::H5Sselect_hyperslab(fspace, h5s::H5S_seloper_t::H5S_SELECT_SET, st.as_ptr(), std::ptr::null(), cnt.as_ptr(), std::ptr::null());
+            h5s::H5Sselect_hyperslab(
+                fspace,
+                h5s::H5S_seloper_t::H5S_SELECT_SET,
+                st.as_ptr(),
+                std::ptr::null(),
+                cnt.as_ptr(),
+                std::ptr::null(),
+            );
             mspace = h5s::H5Screate_simple(rank, cnt.as_ptr(), std::ptr::null());
         } else {
             h5s::H5Sselect_none(fspace);

@@ -164,7 +164,9 @@ pub struct Params {
 impl Params {
     /// Conductivity of a particle starting at `r` (W/(m K)).
     pub fn conductivity_at(&self, r: &Vector) -> f64 {
-        let inside = |g: &&ConductivityRegion| (0..crate::math::DIM).all(|d| r[d] >= g.lo[d] && r[d] <= g.hi[d]);
+        let inside = |g: &&ConductivityRegion| {
+            (0..crate::math::DIM).all(|d| r[d] >= g.lo[d] && r[d] <= g.hi[d])
+        };
         self.regions.iter().rev().find(inside).map_or(self.k, |g| g.k)
     }
 
@@ -191,7 +193,9 @@ impl Params {
     pub fn rest_density(&self, y: f64, t: f64) -> f64 {
         let at_t0 = self.rest.map_or(self.rho0, |s| s.density(y));
         match self.eos {
-            Some(EquationOfState::ThermalExpansion { rho0, beta, t0, .. }) => at_t0 - rho0 * beta * (t - t0),
+            Some(EquationOfState::ThermalExpansion { rho0, beta, t0, .. }) => {
+                at_t0 - rho0 * beta * (t - t0)
+            }
             _ => at_t0,
         }
     }
@@ -205,7 +209,9 @@ impl Params {
             let eos = match &self.eos {
                 Some(EquationOfState::Linear { .. }) => "linear equation of state",
                 Some(EquationOfState::Modified { .. }) => "modified thermal equation of state",
-                Some(EquationOfState::ThermalExpansion { .. }) => "thermal-expansion equation of state",
+                Some(EquationOfState::ThermalExpansion { .. }) => {
+                    "thermal-expansion equation of state"
+                }
                 None => "",
             };
             e.push(eos.into());
@@ -217,7 +223,9 @@ impl Params {
                 e.push("artificial viscosity".into());
             }
             match self.body {
-                BodyForce::Gravity { .. } if self.subtract_hydrostatic => e.push("gravity with the hydrostatic pressure split off".into()),
+                BodyForce::Gravity { .. } if self.subtract_hydrostatic => {
+                    e.push("gravity with the hydrostatic pressure split off".into())
+                }
                 BodyForce::Gravity { .. } => e.push("gravity".into()),
                 BodyForce::Boussinesq { .. } => e.push("Boussinesq buoyancy".into()),
                 BodyForce::None => {}
@@ -249,9 +257,17 @@ pub const PRANDTL_RANGE: (f64, f64) = (1e-3, 1e4);
 pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, CaseError> {
     let err = |key: &str, value: String, message: String| CaseError {
         key: key.into(),
-        line: if overridden.iter().any(|o| o == key) { None } else { crate::case::line_of(text, key) },
+        line: if overridden.iter().any(|o| o == key) {
+            None
+        } else {
+            crate::case::line_of(text, key)
+        },
         value,
-        message: if overridden.iter().any(|o| o == key) { format!("{message} (set with --set)") } else { message },
+        message: if overridden.iter().any(|o| o == key) {
+            format!("{message} (set with --set)")
+        } else {
+            message
+        },
     };
     let positive = |key: &str, v: f64| -> Result<f64, CaseError> {
         if v > 0.0 && v.is_finite() {
@@ -263,7 +279,12 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     let required = |key: &str, v: Option<f64>, why: &str| -> Result<f64, CaseError> {
         match v {
             Some(x) => positive(key, x),
-            None => Err(CaseError { key: key.into(), value: String::new(), line: None, message: format!("missing: {why}") }),
+            None => Err(CaseError {
+                key: key.into(),
+                value: String::new(),
+                line: None,
+                message: format!("missing: {why}"),
+            }),
         }
     };
 
@@ -289,11 +310,19 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         }
     };
     if ((height / ny as f64) - dx).abs() > 1e-9 * dx {
-        return Err(err("resolution.ny", ny.to_string(), format!("spacing height/ny must equal width/nx = {dx}")));
+        return Err(err(
+            "resolution.ny",
+            ny.to_string(),
+            format!("spacing height/ny must equal width/nx = {dx}"),
+        ));
     }
     let h_factor = positive("resolution.h_factor", r.h_factor)?;
     if !(0.8..=3.0).contains(&h_factor) {
-        return Err(err("resolution.h_factor", h_factor.to_string(), "must lie in [0.8, 3] (h/dx)".into()));
+        return Err(err(
+            "resolution.h_factor",
+            h_factor.to_string(),
+            "must lie in [0.8, 3] (h/dx)".into(),
+        ));
     }
     let h = h_factor * dx;
     let support = crate::with_kernel!(r.kernel, h, k => k.support());
@@ -334,17 +363,31 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         let key = format!("walls.{side}.temperature");
         let temperature = match (w.thermal, w.temperature) {
             (WallThermal::Isothermal, Some(t)) if t.is_finite() => Some(t),
-            (WallThermal::Isothermal, Some(t)) => return Err(err(&key, t.to_string(), "must be finite".into())),
+            (WallThermal::Isothermal, Some(t)) => {
+                return Err(err(&key, t.to_string(), "must be finite".into()))
+            }
             (WallThermal::Isothermal, None) => {
-                return Err(err(&format!("walls.{side}"), String::new(), "an isothermal wall needs `temperature`".into()))
+                return Err(err(
+                    &format!("walls.{side}"),
+                    String::new(),
+                    "an isothermal wall needs `temperature`".into(),
+                ))
             }
             (WallThermal::Adiabatic, Some(t)) => {
-                return Err(err(&key, t.to_string(), "an adiabatic wall takes no temperature".into()))
+                return Err(err(
+                    &key,
+                    t.to_string(),
+                    "an adiabatic wall takes no temperature".into(),
+                ))
             }
             (WallThermal::Adiabatic, None) => None,
         };
         if temperature.is_some() && !thermal {
-            return Err(err(&key, String::new(), "an isothermal wall needs a [thermal] section".into()));
+            return Err(err(
+                &key,
+                String::new(),
+                "an isothermal wall needs a [thermal] section".into(),
+            ));
         }
         let (normal, offset) = match *side {
             "left" => (Vector::new(1.0, 0.0), 0.0),
@@ -358,11 +401,19 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                 let key = format!("walls.{side}.velocity");
                 let shown = format!("{v:?}");
                 if v.len() != crate::math::DIM || !v.iter().all(|c| c.is_finite()) {
-                    return Err(err(&key, shown, format!("must be {} finite components (m/s)", crate::math::DIM)));
+                    return Err(err(
+                        &key,
+                        shown,
+                        format!("must be {} finite components (m/s)", crate::math::DIM),
+                    ));
                 }
                 let v = Vector::from_column_slice(v);
                 if v.dot(&normal) != 0.0 {
-                    return Err(err(&key, shown, "must be tangential to the wall (the wall particles do not move)".into()));
+                    return Err(err(
+                        &key,
+                        shown,
+                        "must be tangential to the wall (the wall particles do not move)".into(),
+                    ));
                 }
                 if !flow && v != Vector::zeros() {
                     return Err(err(&key, shown, "a moving wall needs a [flow] section".into()));
@@ -374,16 +425,30 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     }
     let periodic_y = case.geometry.periodic_y;
     if periodic_y {
-        if let Some(side) = ["bottom", "top"].into_iter().find(|s| walls.iter().any(|w| w.side == *s)) {
-            return Err(err(&format!("walls.{side}"), String::new(), "a box periodic in y (geometry.periodic_y) has no bottom or top wall".into()));
+        if let Some(side) =
+            ["bottom", "top"].into_iter().find(|s| walls.iter().any(|w| w.side == *s))
+        {
+            return Err(err(
+                &format!("walls.{side}"),
+                String::new(),
+                "a box periodic in y (geometry.periodic_y) has no bottom or top wall".into(),
+            ));
         }
         if height < 2.0 * support {
-            return Err(err("geometry.height", height.to_string(), format!("a periodic height must be at least twice the kernel support, {} m", 2.0 * support)));
+            return Err(err(
+                "geometry.height",
+                height.to_string(),
+                format!(
+                    "a periodic height must be at least twice the kernel support, {} m",
+                    2.0 * support
+                ),
+            ));
         }
     }
     let wall_t: Vec<f64> = walls.iter().filter_map(|w| w.temperature).collect();
     let delta_t = if wall_t.len() >= 2 {
-        wall_t.iter().cloned().fold(f64::MIN, f64::max) - wall_t.iter().cloned().fold(f64::MAX, f64::min)
+        wall_t.iter().cloned().fold(f64::MIN, f64::max)
+            - wall_t.iter().cloned().fold(f64::MAX, f64::min)
     } else {
         0.0
     };
@@ -397,9 +462,17 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     };
     let gravity = case.flow.as_ref().map(|fl| fl.gravity).unwrap_or(0.0);
     if !(gravity >= 0.0 && gravity.is_finite()) {
-        return Err(err("flow.gravity", gravity.to_string(), "must be a non-negative magnitude (it points along -y)".into()));
+        return Err(err(
+            "flow.gravity",
+            gravity.to_string(),
+            "must be a non-negative magnitude (it points along -y)".into(),
+        ));
     }
-    let cp = if thermal { required("fluid.heat_capacity", f.heat_capacity, "[thermal] needs fluid.heat_capacity")? } else { 1.0 };
+    let cp = if thermal {
+        required("fluid.heat_capacity", f.heat_capacity, "[thermal] needs fluid.heat_capacity")?
+    } else {
+        1.0
+    };
     let (mu, k, beta);
     match (f.rayleigh, f.prandtl) {
         (Some(ra), Some(pr)) => {
@@ -409,10 +482,21 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                 return Err(err("fluid.rayleigh", ra.to_string(), format!("must be at most {RAYLEIGH_MAX:e}: beyond, the flow is turbulent and 2-D laminar SPH cannot resolve it")));
             }
             if !(PRANDTL_RANGE.0..=PRANDTL_RANGE.1).contains(&pr) {
-                return Err(err("fluid.prandtl", pr.to_string(), format!("must lie in [{:e}, {:e}] (liquid metals to oils)", PRANDTL_RANGE.0, PRANDTL_RANGE.1)));
+                return Err(err(
+                    "fluid.prandtl",
+                    pr.to_string(),
+                    format!(
+                        "must lie in [{:e}, {:e}] (liquid metals to oils)",
+                        PRANDTL_RANGE.0, PRANDTL_RANGE.1
+                    ),
+                ));
             }
             if f.conductivity.is_some() {
-                return Err(err("fluid.conductivity", String::new(), "give conductivity or rayleigh/prandtl, not both".into()));
+                return Err(err(
+                    "fluid.conductivity",
+                    String::new(),
+                    "give conductivity or rayleigh/prandtl, not both".into(),
+                ));
             }
             if delta_t <= 0.0 || gravity <= 0.0 {
                 return Err(err(
@@ -435,7 +519,8 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                     return Err(err(
                         "fluid.viscosity",
                         String::new(),
-                        "with rayleigh and prandtl give exactly one of viscosity or expansion".into(),
+                        "with rayleigh and prandtl give exactly one of viscosity or expansion"
+                            .into(),
                     ))
                 }
             };
@@ -449,21 +534,37 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                 Some(m) => positive("fluid.viscosity", m)?,
                 None => 0.0,
             };
-            k = if thermal { required("fluid.conductivity", f.conductivity, "[thermal] needs fluid.conductivity (or rayleigh and prandtl)")? } else { 0.0 };
+            k = if thermal {
+                required(
+                    "fluid.conductivity",
+                    f.conductivity,
+                    "[thermal] needs fluid.conductivity (or rayleigh and prandtl)",
+                )?
+            } else {
+                0.0
+            };
             beta = match f.expansion {
                 Some(b) => positive("fluid.expansion", b)?,
                 None => 0.0,
             };
         }
         (Some(_), None) | (None, Some(_)) => {
-            return Err(err("fluid.prandtl", String::new(), "rayleigh and prandtl go together".into()));
+            return Err(err(
+                "fluid.prandtl",
+                String::new(),
+                "rayleigh and prandtl go together".into(),
+            ));
         }
     }
     let mut regions = Vec::new();
     for (n, g) in case.regions.iter().enumerate() {
         let key = |f: &str| format!("regions[{n}].{f}");
         if !thermal {
-            return Err(err(&key("conductivity"), g.conductivity.to_string(), "conductivity regions need a [thermal] section".into()));
+            return Err(err(
+                &key("conductivity"),
+                g.conductivity.to_string(),
+                "conductivity regions need a [thermal] section".into(),
+            ));
         }
         let kr = positive(&key("conductivity"), g.conductivity)?;
         let mut lo = Vector::repeat(f64::NEG_INFINITY);
@@ -471,7 +572,11 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         for (d, range) in [g.x, g.y].iter().enumerate() {
             if let Some([a, b]) = *range {
                 if !(a < b) {
-                    return Err(err(&key(["x", "y"][d]), format!("[{a}, {b}]"), "must be [min, max] with min < max (m)".into()));
+                    return Err(err(
+                        &key(["x", "y"][d]),
+                        format!("[{a}, {b}]"),
+                        "must be [min, max] with min < max (m)".into(),
+                    ));
                 }
                 (lo[d], hi[d]) = (a, b);
             }
@@ -481,7 +586,11 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     let nu = mu / rho0;
     let alpha = k / (rho0 * cp);
     let alpha_max = regions.iter().map(|g| g.k / (rho0 * cp)).fold(alpha, f64::max);
-    let rayleigh = if nu > 0.0 && alpha > 0.0 { gravity * beta * delta_t * length.powi(3) / (nu * alpha) } else { 0.0 };
+    let rayleigh = if nu > 0.0 && alpha > 0.0 {
+        gravity * beta * delta_t * length.powi(3) / (nu * alpha)
+    } else {
+        0.0
+    };
     let prandtl = if alpha > 0.0 { nu / alpha } else { 0.0 };
     let buoyancy_scale = (gravity * beta * delta_t * length).sqrt();
     let wall_speed = walls.iter().map(|w| w.velocity.norm()).fold(0.0, f64::max);
@@ -490,7 +599,11 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     let (t_init, t_ref) = match &case.thermal {
         Some(t) => {
             if !t.initial_temperature.is_finite() {
-                return Err(err("thermal.initial_temperature", t.initial_temperature.to_string(), "must be finite".into()));
+                return Err(err(
+                    "thermal.initial_temperature",
+                    t.initial_temperature.to_string(),
+                    "must be finite".into(),
+                ));
             }
             (t.initial_temperature, t.reference_temperature.unwrap_or(t.initial_temperature))
         }
@@ -498,7 +611,8 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     };
 
     // Flow: sound speed, equation of state, body force.
-    let (mut c0, mut eos, mut body, mut shifting, mut rest, mut artificial_viscosity) = (0.0, None, BodyForce::None, 0.0, None, 0.0);
+    let (mut c0, mut eos, mut body, mut shifting, mut rest, mut artificial_viscosity) =
+        (0.0, None, BodyForce::None, 0.0, None, 0.0);
     if let Some(fl) = &case.flow {
         let g = Vector::new(0.0, -gravity);
         let gravity_applied = fl.buoyancy != Buoyancy::Boussinesq && gravity > 0.0;
@@ -516,14 +630,22 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                     c = c.max((gravity * height / compression).sqrt());
                 }
                 if c <= 0.0 {
-                    return Err(err("flow.sound_speed", String::new(), "no velocity scale to derive it from: give flow.sound_speed".into()));
+                    return Err(err(
+                        "flow.sound_speed",
+                        String::new(),
+                        "no velocity scale to derive it from: give flow.sound_speed".into(),
+                    ));
                 }
                 c
             }
         };
         let pb = fl.background_pressure;
         if !(0.0..=10.0).contains(&pb) {
-            return Err(err("flow.background_pressure", pb.to_string(), "is a fraction of rho0 c0^2 in [0, 10]".into()));
+            return Err(err(
+                "flow.background_pressure",
+                pb.to_string(),
+                "is a fraction of rho0 c0^2 in [0, 10]".into(),
+            ));
         }
         let pb = pb * rho0 * c0 * c0;
         let rho_eos = match fl.eos_density {
@@ -532,34 +654,61 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         };
         artificial_viscosity = fl.artificial_viscosity;
         if !(0.0..=1.0).contains(&artificial_viscosity) {
-            return Err(err("flow.artificial_viscosity", artificial_viscosity.to_string(), "must lie in [0, 1] (0 is off)".into()));
+            return Err(err(
+                "flow.artificial_viscosity",
+                artificial_viscosity.to_string(),
+                "must lie in [0, 1] (0 is off)".into(),
+            ));
         }
         shifting = fl.shifting;
         if !(0.0..=10.0).contains(&shifting) {
-            return Err(err("flow.shifting", shifting.to_string(), "must lie in [0, 10] (0 is off)".into()));
+            return Err(err(
+                "flow.shifting",
+                shifting.to_string(),
+                "must lie in [0, 10] (0 is off)".into(),
+            ));
         }
         match fl.buoyancy {
             Buoyancy::Boussinesq => {
                 if !thermal || beta <= 0.0 {
-                    return Err(err("flow.buoyancy", "\"boussinesq\"".into(), "needs [thermal] and a thermal expansion coefficient".into()));
+                    return Err(err(
+                        "flow.buoyancy",
+                        "\"boussinesq\"".into(),
+                        "needs [thermal] and a thermal expansion coefficient".into(),
+                    ));
                 }
                 if fl.eos_beta.is_some() {
-                    return Err(err("flow.eos_beta", String::new(), "belongs to buoyancy = \"modified_eos\"".into()));
+                    return Err(err(
+                        "flow.eos_beta",
+                        String::new(),
+                        "belongs to buoyancy = \"modified_eos\"".into(),
+                    ));
                 }
                 eos = Some(EquationOfState::Linear { rho0: rho_eos, c0, pb });
                 body = BodyForce::Boussinesq { g, beta, t0: t_ref };
             }
             Buoyancy::ModifiedEos => {
                 if !thermal {
-                    return Err(err("flow.buoyancy", "\"modified_eos\"".into(), "needs [thermal]".into()));
+                    return Err(err(
+                        "flow.buoyancy",
+                        "\"modified_eos\"".into(),
+                        "needs [thermal]".into(),
+                    ));
                 }
-                let b = required("flow.eos_beta", fl.eos_beta, "buoyancy = \"modified_eos\" needs flow.eos_beta (1/K)")?;
+                let b = required(
+                    "flow.eos_beta",
+                    fl.eos_beta,
+                    "buoyancy = \"modified_eos\" needs flow.eos_beta (1/K)",
+                )?;
                 for t in wall_t.iter().copied().chain([t_init]) {
                     if 1.0 + b * (t - t_ref) <= 0.0 {
                         return Err(err(
                             "flow.eos_beta",
                             b.to_string(),
-                            format!("1 + beta_eos (T - T0) must stay positive; it is {} at T = {t} K", 1.0 + b * (t - t_ref)),
+                            format!(
+                                "1 + beta_eos (T - T0) must stay positive; it is {} at T = {t} K",
+                                1.0 + b * (t - t_ref)
+                            ),
                         ));
                     }
                 }
@@ -571,11 +720,16 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                     return Err(err(
                         "flow.buoyancy",
                         "\"thermal_expansion\"".into(),
-                        "needs [thermal], a thermal expansion coefficient and flow.gravity > 0".into(),
+                        "needs [thermal], a thermal expansion coefficient and flow.gravity > 0"
+                            .into(),
                     ));
                 }
                 if fl.eos_beta.is_some() {
-                    return Err(err("flow.eos_beta", String::new(), "belongs to buoyancy = \"modified_eos\"".into()));
+                    return Err(err(
+                        "flow.eos_beta",
+                        String::new(),
+                        "belongs to buoyancy = \"modified_eos\"".into(),
+                    ));
                 }
                 for t in wall_t.iter().copied().chain([t_init]) {
                     if beta * (t - t_ref) >= 1.0 {
@@ -586,7 +740,13 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                         ));
                     }
                 }
-                eos = Some(EquationOfState::ThermalExpansion { rho0: rho_eos, c0, pb, beta, t0: t_ref });
+                eos = Some(EquationOfState::ThermalExpansion {
+                    rho0: rho_eos,
+                    c0,
+                    pb,
+                    beta,
+                    t0: t_ref,
+                });
                 body = BodyForce::Gravity { g };
             }
             Buoyancy::None => {
@@ -612,7 +772,13 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         Some(t) => positive("run.end_time", t)?,
         None if t_diff.is_finite() => 2.0 * t_diff,
         None if velocity_scale > 0.0 => 100.0 * length / velocity_scale,
-        None => return Err(err("run.end_time", String::new(), "missing: no time scale to derive a default from".into())),
+        None => {
+            return Err(err(
+                "run.end_time",
+                String::new(),
+                "missing: no time scale to derive a default from".into(),
+            ))
+        }
     };
     let output_interval = match run.output_interval {
         Some(t) => positive("run.output_interval", t)?,
@@ -625,8 +791,14 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     let steady_tolerance = positive("run.steady_tolerance", run.steady_tolerance)?;
     let balance_tolerance = positive("run.balance_tolerance", run.balance_tolerance)?;
     let at_rest = {
-        let (c, n, a) = (if flow { c0 } else { 0.0 }, if flow { mu / rho0 } else { 0.0 }, if thermal { alpha_max } else { 0.0 });
-        crate::physics::timestep::limits(h, c, n, a, 0.0, 0.0).into_iter().fold(f64::INFINITY, f64::min)
+        let (c, n, a) = (
+            if flow { c0 } else { 0.0 },
+            if flow { mu / rho0 } else { 0.0 },
+            if thermal { alpha_max } else { 0.0 },
+        );
+        crate::physics::timestep::limits(h, c, n, a, 0.0, 0.0)
+            .into_iter()
+            .fold(f64::INFINITY, f64::min)
     };
     let time_step = match run.time_step {
         Some(t) if positive("run.time_step", t)? > at_rest => {
@@ -639,7 +811,11 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         None => 1e-3 * at_rest,
     };
     if run.keep_checkpoints == 0 {
-        return Err(err("run.keep_checkpoints", "0".into(), "must be at least 1: the newest checkpoint is the restart point".into()));
+        return Err(err(
+            "run.keep_checkpoints",
+            "0".into(),
+            "must be at least 1: the newest checkpoint is the restart point".into(),
+        ));
     }
 
     Ok(Params {
@@ -684,7 +860,10 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         subtract_hydrostatic: case.flow.as_ref().is_some_and(|f| f.subtract_hydrostatic),
         shifting,
         thermal,
-        mirror_adiabatic: case.thermal.as_ref().is_some_and(|t| t.adiabatic_walls == crate::case::AdiabaticWalls::Mirror),
+        mirror_adiabatic: case
+            .thermal
+            .as_ref()
+            .is_some_and(|t| t.adiabatic_walls == crate::case::AdiabaticWalls::Mirror),
         flow,
         end_time,
         max_steps: run.max_steps,

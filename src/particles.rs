@@ -133,7 +133,10 @@ impl Cycles {
             }
             let mut k = first;
             loop {
-                assert!(done[k / 64] >> (k % 64) & 1 == 0, "the order is not a permutation: {k} comes twice");
+                assert!(
+                    done[k / 64] >> (k % 64) & 1 == 0,
+                    "the order is not a permutation: {k} comes twice"
+                );
                 done[k / 64] |= 1 << (k % 64);
                 walk.push(k as u32);
                 k = order[k] as usize;
@@ -392,7 +395,10 @@ impl Particles {
     /// `fields()`); the other fields present start at zero.
     pub fn push_packed(&mut self, buf: &[f64], fields: &[Field]) {
         let stride = self.width(fields);
-        debug_assert!(self.fields().iter().filter(|f| fields.contains(f)).eq(fields.iter()), "fields out of order");
+        debug_assert!(
+            self.fields().iter().filter(|f| fields.contains(f)).eq(fields.iter()),
+            "fields out of order"
+        );
         let n = buf.len() / stride;
         let mut offset = 0;
         for f in self.fields() {
@@ -492,17 +498,26 @@ mod tests {
                 shuffled.swap(k, next() % (k + 1));
             }
             let rotated: Vec<u32> = (0..n).map(|k| ((k + 1) % n.max(1)) as u32).collect();
-            let swapped: Vec<u32> = (0..n).map(|k| (if k % 2 == 0 { (k + 1).min(n - 1) } else { k - 1 }) as u32).collect();
+            let swapped: Vec<u32> = (0..n)
+                .map(|k| (if k % 2 == 0 { (k + 1).min(n - 1) } else { k - 1 }) as u32)
+                .collect();
             for order in [(0..n as u32).collect(), shuffled, rotated, swapped] {
                 let old: Vec<f64> = (0..n).map(|k| k as f64 * 0.5 - 3.0).collect();
                 let mut v = old.clone();
                 Cycles::of(&order).apply(&mut v);
-                assert_eq!(v, order.iter().map(|&k| old[k as usize]).collect::<Vec<_>>(), "n = {n}, order {order:?}");
+                assert_eq!(
+                    v,
+                    order.iter().map(|&k| old[k as usize]).collect::<Vec<_>>(),
+                    "n = {n}, order {order:?}"
+                );
             }
         }
         // An order that is not a permutation stops at once, rather than walking for ever.
         for bad in [vec![1, 2, 1], vec![1, 1], vec![0, 0]] {
-            assert!(std::panic::catch_unwind(|| Cycles::of(&bad)).is_err(), "{bad:?} taken for a permutation");
+            assert!(
+                std::panic::catch_unwind(|| Cycles::of(&bad)).is_err(),
+                "{bad:?} taken for a permutation"
+            );
         }
     }
 

@@ -3,17 +3,17 @@
 //! reads. An effect the case does not name has no stage. Kernel values come precomputed with
 //! the neighbour lists, so stages are kernel-independent.
 
+use crate::domain::Domain;
 use crate::exact_sum::ExactSum;
+use crate::kernel::KernelKind;
 use crate::neighbours::Neighbours;
 use crate::params::Params;
 use crate::particles::{Field, Particles, FLUID};
-use crate::kernel::KernelKind;
 use crate::physics::cleary1999_conduction::Conduction;
 use crate::physics::lind2012_shifting::Shifting;
 use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
 use crate::physics::pair_terms::{PairScratch, PairTerms};
 use crate::physics::{self, BodyForce, EquationOfState, Hydrostatic};
-use crate::domain::Domain;
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
@@ -206,7 +206,14 @@ impl Pipeline {
     /// Run every stage once, refreshing stale halo fields before the stage that reads them.
     /// `fixed`: the particles have not moved and the halo was not rebuilt since the last run,
     /// so positional stages keep their results and the halo's temperatures are out of date.
-    pub fn run(&mut self, p: &mut Particles, nb: &Neighbours, domain: &mut dyn Domain, report: &mut StepReport, fixed: bool) -> Duration {
+    pub fn run(
+        &mut self,
+        p: &mut Particles,
+        nb: &Neighbours,
+        domain: &mut dyn Domain,
+        report: &mut StepReport,
+        fixed: bool,
+    ) -> Duration {
         let mut stale: BTreeSet<Field> = BTreeSet::new();
         if fixed {
             stale.insert(Field::Temperature);
@@ -216,7 +223,8 @@ impl Pipeline {
             if fixed && s.positional() {
                 continue;
             }
-            let need: Vec<Field> = s.reads().iter().copied().filter(|f| stale.contains(f)).collect();
+            let need: Vec<Field> =
+                s.reads().iter().copied().filter(|f| stale.contains(f)).collect();
             if !need.is_empty() {
                 let t = Instant::now();
                 domain.refresh_halo(p, &need);
@@ -235,7 +243,8 @@ impl Pipeline {
 }
 
 fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
-    let mut s: Vec<Box<dyn Stage>> = vec![Box::new(Density { prm: prm.clone(), scratch: Default::default() })];
+    let mut s: Vec<Box<dyn Stage>> =
+        vec![Box::new(Density { prm: prm.clone(), scratch: Default::default() })];
     if let Some(eos) = prm.eos {
         s.push(Box::new(Eos { eos, mass: prm.mass }));
     }
@@ -244,7 +253,8 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
     }
     let mut terms = PairTerms::default();
     if prm.shifting > 0.0 {
-        let w_dx = crate::with_kernel!(prm.kernel, prm.h, k => crate::kernel::Kernel::w(&k, prm.dx));
+        let w_dx =
+            crate::with_kernel!(prm.kernel, prm.h, k => crate::kernel::Kernel::w(&k, prm.dx));
         terms.shifting = Some(Shifting { a: prm.shifting, h: prm.h, inv_w_dx: 1.0 / w_dx });
     }
     if prm.flow {
@@ -253,15 +263,31 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
             terms.viscous = Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale));
         }
         if prm.artificial_viscosity > 0.0 {
-            terms.artificial_viscosity = Some(ArtificialViscosity::new(prm.mass, prm.artificial_viscosity, prm.c0, prm.h));
+            terms.artificial_viscosity =
+                Some(ArtificialViscosity::new(prm.mass, prm.artificial_viscosity, prm.c0, prm.h));
         }
     }
     if prm.thermal {
-        terms.conduction = Some(Conduction::new(prm.mass, prm.k, prm.laplacian_scale, prm.h, prm.support, &prm.walls, prm.mirror_adiabatic));
+        terms.conduction = Some(Conduction::new(
+            prm.mass,
+            prm.k,
+            prm.laplacian_scale,
+            prm.h,
+            prm.support,
+            &prm.walls,
+            prm.mirror_adiabatic,
+        ));
     }
     if !terms.effects().is_empty() {
         let (reads, writes) = (terms.reads(), terms.writes());
-        s.push(Box::new(Pairs { terms, scratch: PairScratch::default(), reads, writes, kernel: prm.kernel, h: prm.h }));
+        s.push(Box::new(Pairs {
+            terms,
+            scratch: PairScratch::default(),
+            reads,
+            writes,
+            kernel: prm.kernel,
+            h: prm.h,
+        }));
     }
     if prm.flow && prm.body != BodyForce::None {
         s.push(Box::new(Body { force: prm.body, mass: prm.mass, split: prm.hydrostatic_split() }));

@@ -17,7 +17,13 @@ impl Progress {
     /// Shown when `root` and standard error is a terminal.
     pub fn new(root: bool, end_time: f64, max_steps: u64) -> Self {
         let now = Instant::now();
-        Self { on: root && std::io::stderr().is_terminal(), start: now, last: now, end_time, max_steps }
+        Self {
+            on: root && std::io::stderr().is_terminal(),
+            start: now,
+            last: now,
+            end_time,
+            max_steps,
+        }
     }
 
     /// Redraw if due.
@@ -30,7 +36,10 @@ impl Progress {
         let elapsed = self.start.elapsed().as_secs_f64();
         let eta = elapsed * (1.0 - frac) / frac;
         let nu = nu.map_or("-".to_string(), |n| format!("{n:.4}"));
-        eprint!("\rstep {step:>9}  t {time:.4e} s  dt {dt:.3e} s  Nu {nu}  ETA {:.0} s (at most)   ", eta);
+        eprint!(
+            "\rstep {step:>9}  t {time:.4e} s  dt {dt:.3e} s  Nu {nu}  ETA {:.0} s (at most)   ",
+            eta
+        );
         let _ = std::io::stderr().flush();
     }
 

@@ -14,9 +14,9 @@ use crate::domain::MpiDomain;
 use crate::math::DIM;
 use crate::particles::{Field, Particles};
 use crate::solver::SolverState;
+use anyhow::{bail, ensure, Context, Result};
 use mpi::collective::{CommunicatorCollectives, SystemOperation};
 use mpi::topology::{Communicator, SimpleCommunicator};
-use anyhow::{bail, ensure, Context, Result};
 use std::path::{Path, PathBuf};
 
 /// Value of the `format` attribute.
@@ -83,8 +83,15 @@ pub fn checksum(records: &[f64], width: usize) -> u64 {
 /// only its own strip's particles, reading one dataset at a time; the checksum is the sum of the
 /// ranks' parts. Whatever happens on a rank, the ranks then make the same two reductions, so they
 /// all accept or all reject the file.
-pub fn read(path: &Path, case_text: &str, empty: &Particles, count: u64, comm: &SimpleCommunicator) -> Result<Restart> {
-    let strip = read_strip(path, case_text, empty, count, comm.size() as usize, comm.rank() as usize);
+pub fn read(
+    path: &Path,
+    case_text: &str,
+    empty: &Particles,
+    count: u64,
+    comm: &SimpleCommunicator,
+) -> Result<Restart> {
+    let strip =
+        read_strip(path, case_text, empty, count, comm.size() as usize, comm.rank() as usize);
     let mine = [u64::from(strip.is_err()), strip.as_ref().map_or(0, |s| s.checksum_part)];
     let mut sums = [0u64; 2];
     comm.all_reduce_into(&mine[..], &mut sums[..], SystemOperation::sum());
@@ -93,7 +100,11 @@ pub fn read(path: &Path, case_text: &str, empty: &Particles, count: u64, comm: &
     let same_record = same_on_every_rank(comm, strip.as_ref().map_or(0, |s| s.record));
     let s = strip?;
     ensure!(sums[0] == 0, "{}: {} other rank(s) could not read it", path.display(), sums[0]);
-    ensure!(same_record, "{}: the ranks read a different checksum or state in it: they do not all see the same file", path.display());
+    ensure!(
+        same_record,
+        "{}: the ranks read a different checksum or state in it: they do not all see the same file",
+        path.display()
+    );
     let got = sums[1];
     ensure!(got == s.checksum, "{}: the data's checksum is {got:#018x} but the file records {:#018x}: the file is corrupted", path.display(), s.checksum);
     Ok(Restart { path: path.to_path_buf(), cuts: s.cuts, particles: s.particles, state: s.state })
@@ -123,25 +134,50 @@ struct Strip {
 /// The checks and the strip of rank `rank` of `ranks` (see `read`): the transient memory is one
 /// dataset at a time (at most 16 bytes a particle) and the x coordinates (8), besides the
 /// strip's records and particles.
-fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks: usize, rank: usize) -> Result<Strip> {
-    let f = hdf5::File::open(path).map_err(|e| anyhow::anyhow!("{}: not a readable HDF5 file ({e}); it may be truncated", path.display()))?;
+fn read_strip(
+    path: &Path,
+    case_text: &str,
+    empty: &Particles,
+    count: u64,
+    ranks: usize,
+    rank: usize,
+) -> Result<Strip> {
+    let f = hdf5::File::open(path).map_err(|e| {
+        anyhow::anyhow!("{}: not a readable HDF5 file ({e}); it may be truncated", path.display())
+    })?;
     let attr_text = |name: &str| -> Result<String> {
-        let a = f.attr(name).map_err(|_| anyhow::anyhow!("{}: not a thermosph restart file: no `{name}` attribute", path.display()))?;
-        let v: hdf5::types::VarLenUnicode = a.read_scalar().with_context(|| format!("{}: reading attribute `{name}`", path.display()))?;
+        let a = f.attr(name).map_err(|_| {
+            anyhow::anyhow!(
+                "{}: not a thermosph restart file: no `{name}` attribute",
+                path.display()
+            )
+        })?;
+        let v: hdf5::types::VarLenUnicode = a
+            .read_scalar()
+            .with_context(|| format!("{}: reading attribute `{name}`", path.display()))?;
         Ok(v.as_str().to_string())
     };
     let attr_u64 = |name: &str| -> Result<u64> {
-        f.attr(name)
-            .and_then(|a| a.read_scalar::<u64>())
-            .map_err(|_| anyhow::anyhow!("{}: not a thermosph restart file: no `{name}` attribute", path.display()))
+        f.attr(name).and_then(|a| a.read_scalar::<u64>()).map_err(|_| {
+            anyhow::anyhow!(
+                "{}: not a thermosph restart file: no `{name}` attribute",
+                path.display()
+            )
+        })
     };
     let format = attr_text("format")?;
     ensure!(format == FORMAT, "{}: format is {format:?}, not {FORMAT:?}", path.display());
     let version = attr_u64("format_version")?;
-    ensure!(version == FORMAT_VERSION, "{}: format version {version}; this thermosph reads version {FORMAT_VERSION}", path.display());
-    same_case(&attr_text("case")?, case_text).with_context(|| format!("{} was written by another case", path.display()))?;
+    ensure!(
+        version == FORMAT_VERSION,
+        "{}: format version {version}; this thermosph reads version {FORMAT_VERSION}",
+        path.display()
+    );
+    same_case(&attr_text("case")?, case_text)
+        .with_context(|| format!("{} was written by another case", path.display()))?;
     let state_text = attr_text("state")?;
-    let state: RunState = serde_json::from_str(&state_text).with_context(|| format!("{}: the `state` attribute", path.display()))?;
+    let state: RunState = serde_json::from_str(&state_text)
+        .with_context(|| format!("{}: the `state` attribute", path.display()))?;
     ensure!(!state.stopped_by_guard, "{}: a guard stopped the run in this state, after step {}: it is kept for inspection, not to continue from", path.display(), state.solver.step);
 
     let fields = empty.fields();
@@ -149,7 +185,9 @@ fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks
     // Dataset `field`, whole, as f64 words (integers bit for bit), `width` words a particle.
     let words_of = |field: Field, width: usize| -> Result<Vec<f64>> {
         let name = field.name();
-        let ds = f.dataset(name).map_err(|_| anyhow::anyhow!("{}: no dataset `{name}`; this case needs {expected:?}", path.display()))?;
+        let ds = f.dataset(name).map_err(|_| {
+            anyhow::anyhow!("{}: no dataset `{name}`; this case needs {expected:?}", path.display())
+        })?;
         let words: Vec<f64> = match field {
             Field::Gid => ds.read_raw::<u64>().map(|v| v.into_iter().map(f64::from_bits).collect()),
             Field::Kind => ds.read_raw::<u8>().map(|v| v.into_iter().map(f64::from).collect()),
@@ -157,12 +195,21 @@ fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks
         }
         .with_context(|| format!("{}: reading dataset `{name}`", path.display()))?;
         let needed = count * width as u64;
-        ensure!(words.len() as u64 == needed, "{}: dataset `{name}` holds {} values, this case needs {needed}", path.display(), words.len());
+        ensure!(
+            words.len() as u64 == needed,
+            "{}: dataset `{name}` holds {} values, this case needs {needed}",
+            path.display(),
+            words.len()
+        );
         Ok(words)
     };
     let xs: Vec<f64> = words_of(Field::Position, DIM)?.into_iter().step_by(DIM).collect();
     let bad = xs.iter().filter(|x| !x.is_finite()).count();
-    ensure!(bad == 0, "{}: {bad} particles have a non-finite position, so the strips cannot be cut", path.display());
+    ensure!(
+        bad == 0,
+        "{}: {bad} particles have a non-finite position, so the strips cannot be cut",
+        path.display()
+    );
     let cuts = MpiDomain::balanced_cuts(xs.clone(), ranks);
     let (lo, hi) = MpiDomain::strip_of(&cuts, rank);
     let keep: Vec<bool> = xs.into_iter().map(|x| x >= lo && x < hi).collect();
@@ -184,7 +231,14 @@ fn read_strip(path: &Path, case_text: &str, empty: &Particles, count: u64, ranks
     let mut particles = empty.clone();
     particles.push_packed(&records, &fields);
     particles.n_owned = particles.len();
-    Ok(Strip { cuts, particles, state, checksum_part: self::checksum(&records, width), checksum, record: hash_bytes(checksum, state_text.as_bytes()) })
+    Ok(Strip {
+        cuts,
+        particles,
+        state,
+        checksum_part: self::checksum(&records, width),
+        checksum,
+        record: hash_bytes(checksum, state_text.as_bytes()),
+    })
 }
 
 /// The restart files in `dir` (snapshots and checkpoints), newest step first.
@@ -193,10 +247,13 @@ fn candidates(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
     for entry in std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))? {
         let path = entry?.path();
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        if !(name.ends_with(".h5") && (name.starts_with("snap_") || name.starts_with("checkpoint_"))) {
+        if !(name.ends_with(".h5")
+            && (name.starts_with("snap_") || name.starts_with("checkpoint_")))
+        {
             continue;
         }
-        let step = hdf5::File::open(&path).and_then(|f| f.attr("step")?.read_scalar::<u64>()).unwrap_or(0);
+        let step =
+            hdf5::File::open(&path).and_then(|f| f.attr("step")?.read_scalar::<u64>()).unwrap_or(0);
         found.push((step, path));
     }
     found.sort_by(|a, b| b.cmp(a));
@@ -205,11 +262,19 @@ fn candidates(dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
 
 /// The newest restart file in `dir` that passes every check; the ones skipped on the way are
 /// returned with the reason.
-pub fn latest(dir: &Path, case_text: &str, empty: &Particles, count: u64, comm: &SimpleCommunicator) -> Result<(Restart, Vec<String>)> {
+pub fn latest(
+    dir: &Path,
+    case_text: &str,
+    empty: &Particles,
+    count: u64,
+    comm: &SimpleCommunicator,
+) -> Result<(Restart, Vec<String>)> {
     // Every rank must see the same files, in the same order, or they would read different ones.
     let found = candidates(dir);
     let print = found.as_ref().map_or(u64::MAX, |list| {
-        list.iter().fold(0, |h, (step, path)| hash_bytes(mix(h ^ step), path.as_os_str().as_encoded_bytes()))
+        list.iter().fold(0, |h, (step, path)| {
+            hash_bytes(mix(h ^ step), path.as_os_str().as_encoded_bytes())
+        })
     });
     let same = same_on_every_rank(comm, print);
     let found = found?;
@@ -221,7 +286,11 @@ pub fn latest(dir: &Path, case_text: &str, empty: &Particles, count: u64, comm: 
             Err(e) => skipped.push(format!("{e:#}")),
         }
     }
-    bail!("no usable snapshot or checkpoint in {}{}", dir.display(), skipped.iter().map(|s| format!("\n  skipped: {s}")).collect::<String>())
+    bail!(
+        "no usable snapshot or checkpoint in {}{}",
+        dir.display(),
+        skipped.iter().map(|s| format!("\n  skipped: {s}")).collect::<String>()
+    )
 }
 
 /// Every key outside `[run]` of the case that wrote the file must equal this case's.
@@ -234,7 +303,9 @@ fn same_case(stored: &str, current: &str) -> Result<()> {
         Ok(out)
     };
     let (there, here) = (flat(stored)?, flat(current)?);
-    let lookup = |v: &[(String, String)], k: &str| v.iter().find(|(key, _)| key == k).map(|(_, x)| x.clone());
+    let lookup = |v: &[(String, String)], k: &str| {
+        v.iter().find(|(key, _)| key == k).map(|(_, x)| x.clone())
+    };
     let mut keys: Vec<&String> = there.iter().chain(here.iter()).map(|(k, _)| k).collect();
     keys.sort();
     keys.dedup();

@@ -34,7 +34,8 @@ fn lattice(prm: &Params, mut visit: impl FnMut(u64, Kind, Vector, f64)) {
     let layers = prm.wall_layers as i64;
     let (nx, ny) = (prm.nx as i64, prm.ny as i64);
     let has = |side: &str| prm.walls.iter().any(|w| w.side == side);
-    let (ylo, yhi) = (if has("bottom") { -layers } else { 0 }, if has("top") { ny + layers } else { ny });
+    let (ylo, yhi) =
+        (if has("bottom") { -layers } else { 0 }, if has("top") { ny + layers } else { ny });
     for (g, wall) in prm.walls.iter().enumerate() {
         let kind = (g + 1) as Kind;
         let t = wall.temperature.unwrap_or(prm.t_init);

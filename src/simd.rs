@@ -37,7 +37,8 @@ impl Isa {
         #[cfg(target_arch = "x86_64")]
         {
             let popcnt = is_x86_feature_detected!("popcnt");
-            if popcnt && is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512vl") {
+            if popcnt && is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512vl")
+            {
                 return Isa::Avx512;
             }
             if popcnt && is_x86_feature_detected!("avx2") {
@@ -64,7 +65,11 @@ impl Isa {
             let names: Vec<&str> = Isa::ALL.iter().map(|i| i.name()).collect();
             anyhow::bail!("{SIMD_ENV} = {name:?} is not one of {names:?}");
         };
-        anyhow::ensure!(isa <= detected, "{SIMD_ENV} = {name:?} asks for more than this CPU has (it has {:?})", detected.name());
+        anyhow::ensure!(
+            isa <= detected,
+            "{SIMD_ENV} = {name:?} asks for more than this CPU has (it has {:?})",
+            detected.name()
+        );
         Ok(isa)
     }
 }
@@ -96,7 +101,14 @@ pub trait Filter {
     ///
     /// # Safety
     /// The CPU must have the filter's instruction set.
-    unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize;
+    unsafe fn keep(
+        xi: &Vector,
+        r2: f64,
+        idx: &[u32],
+        coords: [&[f64]; DIM],
+        list: &mut [u32],
+        d2: &mut [f64],
+    ) -> usize;
 }
 
 /// The scalar form: every candidate is written, and kept by advancing the count only when it
@@ -106,7 +118,14 @@ pub struct Scalar;
 
 impl Filter for Scalar {
     #[inline(always)]
-    unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+    unsafe fn keep(
+        xi: &Vector,
+        r2: f64,
+        idx: &[u32],
+        coords: [&[f64]; DIM],
+        list: &mut [u32],
+        d2: &mut [f64],
+    ) -> usize {
         check_lengths(idx, coords, list, d2);
         let mut kept = 0;
         for (k, &j) in idx.iter().enumerate() {
@@ -127,7 +146,11 @@ impl Filter for Scalar {
 /// more output entries than candidates.
 #[inline(always)]
 fn check_lengths(idx: &[u32], coords: [&[f64]; DIM], list: &[u32], d2: &[f64]) {
-    assert!(coords.iter().all(|c| c.len() == idx.len()) && list.len() >= idx.len() + SLACK && d2.len() >= idx.len() + SLACK);
+    assert!(
+        coords.iter().all(|c| c.len() == idx.len())
+            && list.len() >= idx.len() + SLACK
+            && d2.len() >= idx.len() + SLACK
+    );
 }
 
 /// The AVX2 form: four candidates at a time, the same operations in the same order as the
@@ -163,7 +186,14 @@ static PACK: [([i32; 8], [i32; 8]); 16] = {
 impl Filter for Avx2 {
     #[target_feature(enable = "avx2,popcnt")]
     #[inline]
-    unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+    unsafe fn keep(
+        xi: &Vector,
+        r2: f64,
+        idx: &[u32],
+        coords: [&[f64]; DIM],
+        list: &mut [u32],
+        d2: &mut [f64],
+    ) -> usize {
         use std::arch::x86_64::*;
         check_lengths(idx, coords, list, d2);
         let r2v = _mm256_set1_pd(r2);
@@ -180,14 +210,27 @@ impl Filter for Avx2 {
                 let e = _mm256_sub_pd(_mm256_set1_pd(xi[d]), x);
                 s = _mm256_add_pd(s, _mm256_mul_pd(e, e));
             }
-            let inside = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, r2v), _mm256_castsi256_pd(lanes));
+            let inside =
+                _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(s, r2v), _mm256_castsi256_pd(lanes));
             let mask = _mm256_movemask_pd(inside) as usize;
             let (pack_d2, pack_j) = &PACK[mask];
-            let j = _mm_maskload_epi32(idx.as_ptr().add(k) as *const i32, _mm_cmpgt_epi32(_mm_set1_epi32(left as i32), lanes_32));
-            let packed_s = _mm256_permutevar8x32_epi32(_mm256_castpd_si256(s), _mm256_loadu_si256(pack_d2.as_ptr() as *const __m256i));
+            let j = _mm_maskload_epi32(
+                idx.as_ptr().add(k) as *const i32,
+                _mm_cmpgt_epi32(_mm_set1_epi32(left as i32), lanes_32),
+            );
+            let packed_s = _mm256_permutevar8x32_epi32(
+                _mm256_castpd_si256(s),
+                _mm256_loadu_si256(pack_d2.as_ptr() as *const __m256i),
+            );
             _mm256_storeu_si256(d2.as_mut_ptr().add(kept) as *mut __m256i, packed_s);
-            let packed_j = _mm256_permutevar8x32_epi32(_mm256_castsi128_si256(j), _mm256_loadu_si256(pack_j.as_ptr() as *const __m256i));
-            _mm_storeu_si128(list.as_mut_ptr().add(kept) as *mut __m128i, _mm256_castsi256_si128(packed_j));
+            let packed_j = _mm256_permutevar8x32_epi32(
+                _mm256_castsi128_si256(j),
+                _mm256_loadu_si256(pack_j.as_ptr() as *const __m256i),
+            );
+            _mm_storeu_si128(
+                list.as_mut_ptr().add(kept) as *mut __m128i,
+                _mm256_castsi256_si128(packed_j),
+            );
             kept += mask.count_ones() as usize;
             k += 4;
         }
@@ -205,7 +248,14 @@ pub struct Avx512;
 impl Filter for Avx512 {
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
     #[inline]
-    unsafe fn keep(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM], list: &mut [u32], d2: &mut [f64]) -> usize {
+    unsafe fn keep(
+        xi: &Vector,
+        r2: f64,
+        idx: &[u32],
+        coords: [&[f64]; DIM],
+        list: &mut [u32],
+        d2: &mut [f64],
+    ) -> usize {
         use std::arch::x86_64::*;
         check_lengths(idx, coords, list, d2);
         let r2v = _mm512_set1_pd(r2);
@@ -223,7 +273,10 @@ impl Filter for Avx512 {
             let inside = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(lanes, s, r2v);
             let j = _mm256_maskz_loadu_epi32(lanes, idx.as_ptr().add(k) as *const i32);
             _mm512_storeu_pd(d2.as_mut_ptr().add(kept), _mm512_maskz_compress_pd(inside, s));
-            _mm256_storeu_si256(list.as_mut_ptr().add(kept) as *mut __m256i, _mm256_maskz_compress_epi32(inside, j));
+            _mm256_storeu_si256(
+                list.as_mut_ptr().add(kept) as *mut __m256i,
+                _mm256_maskz_compress_epi32(inside, j),
+            );
             kept += inside.count_ones() as usize;
             k += 8;
         }
@@ -237,7 +290,12 @@ mod tests {
 
     /// Of the candidates `idx` at `coords`, what `F` keeps: the indices and the bits of the
     /// squared distances.
-    fn kept<F: Filter>(xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM]) -> (Vec<u32>, Vec<u64>) {
+    fn kept<F: Filter>(
+        xi: &Vector,
+        r2: f64,
+        idx: &[u32],
+        coords: [&[f64]; DIM],
+    ) -> (Vec<u32>, Vec<u64>) {
         let n = idx.len();
         let (mut list, mut d2) = (vec![0u32; n + SLACK], vec![0.0; n + SLACK]);
         // SAFETY: the caller checked the CPU; the lengths are those `check_lengths` checks.
@@ -246,7 +304,13 @@ mod tests {
     }
 
     /// `kept` in the form of instruction set `isa`.
-    fn kept_in(isa: Isa, xi: &Vector, r2: f64, idx: &[u32], coords: [&[f64]; DIM]) -> (Vec<u32>, Vec<u64>) {
+    fn kept_in(
+        isa: Isa,
+        xi: &Vector,
+        r2: f64,
+        idx: &[u32],
+        coords: [&[f64]; DIM],
+    ) -> (Vec<u32>, Vec<u64>) {
         match isa {
             Isa::Scalar => kept::<Scalar>(xi, r2, idx, coords),
             Isa::Avx2 => kept::<Avx2>(xi, r2, idx, coords),
@@ -258,13 +322,19 @@ mod tests {
     /// says so on stderr and in the file `THERMOSPH_SKIPPED` names (`scripts/test.sh` counts
     /// them), so that a missing form never passes unseen.
     fn vector_forms(test: &str) -> Vec<Isa> {
-        let (forms, lacking): (Vec<Isa>, Vec<Isa>) = [Isa::Avx2, Isa::Avx512].into_iter().partition(|&f| f <= Isa::detected());
+        let (forms, lacking): (Vec<Isa>, Vec<Isa>) =
+            [Isa::Avx2, Isa::Avx512].into_iter().partition(|&f| f <= Isa::detected());
         for f in lacking {
             let line = format!("SKIPPED {test}: this CPU lacks {}\n", f.name());
             eprint!("{line}");
             if let Some(path) = std::env::var_os("THERMOSPH_SKIPPED") {
                 use std::io::Write;
-                std::fs::OpenOptions::new().create(true).append(true).open(path).and_then(|mut file| file.write_all(line.as_bytes())).expect("the skip log is writable");
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)
+                    .and_then(|mut file| file.write_all(line.as_bytes()))
+                    .expect("the skip log is writable");
             }
         }
         forms
@@ -277,11 +347,20 @@ mod tests {
         let xi = Vector::new(0.3141592653589793, -2.718281828459045);
         let n = 37;
         let idx: Vec<u32> = (0..n as u32).collect();
-        let at = |k: usize| xi + Vector::new((k as f64 * 0.7548776662466927).fract() - 0.5, (k as f64 * 0.5698402909980532).fract() - 0.5) * 0.3;
+        let at = |k: usize| {
+            xi + Vector::new(
+                (k as f64 * 0.7548776662466927).fract() - 0.5,
+                (k as f64 * 0.5698402909980532).fract() - 0.5,
+            ) * 0.3
+        };
         let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| at(k)[d]).collect());
         let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
-        let want = |list: &[u32]| -> Vec<u64> { list.iter().map(|&k| (xi - at(k as usize)).norm_squared().to_bits()).collect() };
-        for isa in std::iter::once(Isa::Scalar).chain(vector_forms("kept_squared_distances_are_those_of_the_pair_terms")) {
+        let want = |list: &[u32]| -> Vec<u64> {
+            list.iter().map(|&k| (xi - at(k as usize)).norm_squared().to_bits()).collect()
+        };
+        for isa in std::iter::once(Isa::Scalar)
+            .chain(vector_forms("kept_squared_distances_are_those_of_the_pair_terms"))
+        {
             let (list, d2) = kept_in(isa, &xi, 1.0, &idx, c);
             assert_eq!(list.len(), n, "{}: every candidate is inside", isa.name());
             assert_eq!(d2, want(&list), "{}", isa.name());
@@ -309,12 +388,22 @@ mod tests {
                         _ => [f64::NAN, 0.0],
                     }
                 };
-                let coords: [Vec<f64>; DIM] = std::array::from_fn(|d| (0..n).map(|k| at(k)[d]).collect());
+                let coords: [Vec<f64>; DIM] =
+                    std::array::from_fn(|d| (0..n).map(|k| at(k)[d]).collect());
                 let c: [&[f64]; DIM] = std::array::from_fn(|d| coords[d].as_slice());
                 let scalar = kept::<Scalar>(&xi, r2, &idx, c);
-                assert_eq!(scalar.0.len(), pattern.count_ones() as usize, "the scalar form keeps the inside ones");
+                assert_eq!(
+                    scalar.0.len(),
+                    pattern.count_ones() as usize,
+                    "the scalar form keeps the inside ones"
+                );
                 for &isa in &forms {
-                    assert_eq!(kept_in(isa, &xi, r2, &idx, c), scalar, "{}, {n} candidates, pattern {pattern:b}", isa.name());
+                    assert_eq!(
+                        kept_in(isa, &xi, r2, &idx, c),
+                        scalar,
+                        "{}, {n} candidates, pattern {pattern:b}",
+                        isa.name()
+                    );
                 }
             }
         }

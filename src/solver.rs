@@ -8,8 +8,8 @@ use crate::guards::{self, GuardStop};
 use crate::math::{Vector, DIM};
 use crate::neighbours::Neighbours;
 use crate::params::Params;
-use crate::periodic::PeriodicY;
 use crate::particles::{Particles, FLUID};
+use crate::periodic::PeriodicY;
 use crate::physics::timestep;
 use crate::pipeline::{Pipeline, StepReport};
 use std::time::{Duration, Instant};
@@ -165,12 +165,22 @@ impl<D: Domain> Solver<D> {
     /// Continue from a restart: the owned particles with every field as written (rates
     /// included), and the state. The window sums go to rank 0, so the global sums are as
     /// they were; no rate is recomputed, so the next step is the one the interrupted run took.
-    pub fn resume(prm: Params, p: Particles, domain: D, state: &SolverState) -> anyhow::Result<Self> {
+    pub fn resume(
+        prm: Params,
+        p: Particles,
+        domain: D,
+        state: &SolverState,
+    ) -> anyhow::Result<Self> {
         let domain = PeriodicY::new(domain, prm.periodic_y.then_some(prm.height), prm.support);
         let mut s = Self::blank(prm, p, domain);
         let rank0 = s.domain.rank() == 0;
         let mut sums = s.sums_mut();
-        anyhow::ensure!(state.sums.len() == sums.len(), "the restart holds {} sums, this case needs {}", state.sums.len(), sums.len());
+        anyhow::ensure!(
+            state.sums.len() == sums.len(),
+            "the restart holds {} sums, this case needs {}",
+            state.sums.len(),
+            sums.len()
+        );
         for (sum, raw) in sums.iter_mut().zip(&state.sums) {
             let raw: i128 = raw.parse().map_err(|e| anyhow::anyhow!("sum {raw:?}: {e}"))?;
             if rank0 {
@@ -216,7 +226,9 @@ impl<D: Domain> Solver<D> {
     fn thermal_energy(&self) -> f64 {
         let Some(u) = &self.p.energy else { return 0.0 };
         let p = &self.p;
-        let mut e = [ExactSum::new((self.prm.mass * self.prm.cp * self.prm.t_init.abs().max(self.prm.delta_t)).max(1e-300))];
+        let mut e = [ExactSum::new(
+            (self.prm.mass * self.prm.cp * self.prm.t_init.abs().max(self.prm.delta_t)).max(1e-300),
+        )];
         (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).for_each(|i| e[0].add(self.prm.mass * u[i]));
         self.domain.sum_exact(&mut e);
         e[0].value()
@@ -252,7 +264,12 @@ impl<D: Domain> Solver<D> {
             if self.prm.flow && self.step % CELL_ORDER_STEPS == 0 {
                 let t = Instant::now();
                 self.p.drop_halo();
-                let order = self.nb.cell_order(&self.p.pos, &self.p.gid, self.prm.origin(), self.prm.support);
+                let order = self.nb.cell_order(
+                    &self.p.pos,
+                    &self.p.gid,
+                    self.prm.origin(),
+                    self.prm.support,
+                );
                 self.p.permute(order);
                 self.t_neighbours += t.elapsed();
             }
@@ -273,7 +290,8 @@ impl<D: Domain> Solver<D> {
             r[..n].iter_mut().for_each(|r| *r = 0.0);
         }
         self.report.wall_heat.iter_mut().for_each(|s| s.clear());
-        self.t_exchange += self.pipeline.run(&mut self.p, &self.nb, &mut self.domain, &mut self.report, fixed);
+        self.t_exchange +=
+            self.pipeline.run(&mut self.p, &self.nb, &mut self.domain, &mut self.report, fixed);
         Ok(())
     }
 
@@ -296,7 +314,9 @@ impl<D: Domain> Solver<D> {
         let c0 = if self.prm.flow { self.prm.c0 } else { 0.0 };
         let nu = if self.prm.flow { self.prm.nu } else { 0.0 };
         let alpha = if self.prm.thermal { self.prm.alpha_max } else { 0.0 };
-        let limit = timestep::limits(self.prm.h, c0, nu, alpha, v, a).into_iter().fold(f64::INFINITY, f64::min);
+        let limit = timestep::limits(self.prm.h, c0, nu, alpha, v, a)
+            .into_iter()
+            .fold(f64::INFINITY, f64::min);
         let stop = |cause: String| Err(GuardStop { step: self.step, cause: Some(cause) }.into());
         match self.prm.time_step {
             Some(dt) if dt > limit => stop(format!("run.time_step = {dt:e} s exceeds the stability limit {limit:.4e} s (|v|max {v:.4e} m/s, |a|max {a:.4e} m/s^2)")),
@@ -335,7 +355,8 @@ impl<D: Domain> Solver<D> {
             for i in 0..p.n_owned {
                 if p.kind[i] == FLUID {
                     let v = vel[i];
-                    p.pos[i] += v * dt + p.shift.as_ref().map_or(Vector::zeros(), |s| s[i] * shift_scale);
+                    p.pos[i] +=
+                        v * dt + p.shift.as_ref().map_or(Vector::zeros(), |s| s[i] * shift_scale);
                     self.domain.wrap(&mut p.pos[i]);
                 }
             }
@@ -360,7 +381,9 @@ impl<D: Domain> Solver<D> {
         self.t_integrate += t.elapsed();
         self.time += dt;
         self.step += 1;
-        for ((total, before), now) in self.heat_through.iter_mut().zip(&heat_before).zip(&self.report.wall_heat) {
+        for ((total, before), now) in
+            self.heat_through.iter_mut().zip(&heat_before).zip(&self.report.wall_heat)
+        {
             total.add(0.5 * dt * (before + now.value()));
         }
         self.accumulate(dt);
@@ -401,7 +424,8 @@ impl<D: Domain> Solver<D> {
         sums.push(self.window_ke);
         self.domain.sum_exact(&mut sums);
         let span = self.time - self.window_start;
-        let heat: Vec<f64> = sums[..self.window_heat.len()].iter().map(|s| s.value() / span).collect();
+        let heat: Vec<f64> =
+            sums[..self.window_heat.len()].iter().map(|s| s.value() / span).collect();
         let (nu_hot, nu_cold) = self.nusselt(&heat);
         self.windows.push(WindowAverage {
             time: self.time,
@@ -423,14 +447,21 @@ impl<D: Domain> Solver<D> {
     /// pure conduction with any kernel.
     fn nusselt(&self, heat: &[f64]) -> (f64, f64) {
         let walls = &self.prm.walls;
-        let iso: Vec<usize> = (0..walls.len()).filter(|&g| walls[g].temperature.is_some()).collect();
+        let iso: Vec<usize> =
+            (0..walls.len()).filter(|&g| walls[g].temperature.is_some()).collect();
         if iso.len() < 2 || self.prm.delta_t <= 0.0 {
             return (0.0, 0.0);
         }
         let t = |g: usize| walls[g].temperature.expect("isothermal");
         let hot = *iso.iter().max_by(|&&a, &&b| t(a).total_cmp(&t(b))).expect("two walls");
         let cold = *iso.iter().min_by(|&&a, &&b| t(a).total_cmp(&t(b))).expect("two walls");
-        let span = |g: usize| if matches!(walls[g].side, "left" | "right") { self.prm.height } else { self.prm.width };
+        let span = |g: usize| {
+            if matches!(walls[g].side, "left" | "right") {
+                self.prm.height
+            } else {
+                self.prm.width
+            }
+        };
         let k_fluid = self.prm.k * self.prm.mass / (self.prm.dx.powi(DIM as i32) * self.prm.rho0);
         let scale = |g: usize| self.prm.length / (span(g) * k_fluid * self.prm.delta_t);
         (heat[hot] * scale(hot), -heat[cold] * scale(cold))

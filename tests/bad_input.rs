@@ -8,37 +8,247 @@ use common::*;
 /// (what, case file, text to replace, replacement whose last line holds the error, key, value
 /// as reported).
 const BAD: &[(&str, &str, &str, &str, &str, &str)] = &[
-    ("unknown key", "cavity_ra1e5_boussinesq.toml", "h_factor = 1.3", "h_fctor = 1.3", "resolution.h_fctor", "1.3"),
-    ("duplicate key", "cavity_ra1e5_boussinesq.toml", "nx = 70 ", "nx = 70\nnx = 80 ", "resolution.nx", "80"),
-    ("wrong type", "cavity_ra1e5_boussinesq.toml", "nx = 70 ", "nx = \"seventy\" ", "resolution.nx", "\"seventy\""),
-    ("missing required key", "cavity_ra1e5_boussinesq.toml", "nx = 70 ", "# nx = 70 ", "resolution.nx", ""),
-    ("zero viscosity", "cavity_ra1e5_boussinesq.toml", "viscosity = 0.001", "viscosity = 0.0", "fluid.viscosity", "0"),
-    ("negative viscosity", "cavity_ra1e5_boussinesq.toml", "viscosity = 0.001", "viscosity = -0.001", "fluid.viscosity", "-0.001"),
-    ("zero conductivity", "slab_conduction_jump.toml", "conductivity = 1.0 ", "conductivity = 0.0 ", "fluid.conductivity", "0"),
-    ("negative region conductivity", "slab_conduction_jump.toml", "conductivity = 0.01 ", "conductivity = -0.01 ", "regions[0].conductivity", "-0.01"),
-    ("zero density", "cavity_ra1e5_boussinesq.toml", "density = 998.0", "density = 0.0", "fluid.density", "0"),
-    ("negative density", "cavity_ra1e5_boussinesq.toml", "density = 998.0", "density = -998.0", "fluid.density", "-998"),
-    ("zero heat capacity", "cavity_ra1e5_boussinesq.toml", "heat_capacity = 4182.0", "heat_capacity = 0.0", "fluid.heat_capacity", "0"),
-    ("negative heat capacity", "cavity_ra1e5_boussinesq.toml", "heat_capacity = 4182.0", "heat_capacity = -1.0", "fluid.heat_capacity", "-1"),
-    ("zero spacing (nx = 0)", "cavity_ra1e5_boussinesq.toml", "nx = 70 ", "nx = 0 ", "resolution.nx", "0"),
-    ("zero smoothing length", "cavity_ra1e5_boussinesq.toml", "h_factor = 1.3", "h_factor = 0.0", "resolution.h_factor", "0"),
-    ("zero width", "cavity_ra1e5_boussinesq.toml", "width = 1.0 ", "width = 0.0 ", "geometry.width", "0"),
-    ("negative Ra", "cavity_ra1e5_boussinesq.toml", "rayleigh = 1e5", "rayleigh = -1e5", "fluid.rayleigh", "-100000"),
-    ("Ra too large", "cavity_ra1e5_boussinesq.toml", "rayleigh = 1e5", "rayleigh = 1e15", "fluid.rayleigh", "1000000000000000"),
-    ("zero Pr", "cavity_ra1e5_boussinesq.toml", "prandtl = 0.71", "prandtl = 0.0", "fluid.prandtl", "0"),
-    ("Pr too large", "cavity_ra1e5_boussinesq.toml", "prandtl = 0.71", "prandtl = 1e6", "fluid.prandtl", "1000000"),
-    ("domain smaller than the kernel support", "cavity_ra1e5_boussinesq.toml", "nx = 70 ", "nx = 2 ", "resolution.nx", "2"),
-    ("unknown kernel", "cavity_ra1e5_boussinesq.toml", "\"wendland_c2\"", "\"gaussian\"", "resolution.kernel", "\"gaussian\""),
-    ("unknown buoyancy model", "cavity_ra1e5_boussinesq.toml", "\"boussinesq\"", "\"magic\"", "flow.buoyancy", "\"magic\""),
-    ("unknown wall", "cavity_ra1e5_boussinesq.toml", "[walls.top]", "[walls.front]", "walls.front", ""),
-    ("isothermal wall without temperature", "cavity_ra1e5_boussinesq.toml", "temperature = 1.0      # K (hot)", "", "walls.left", ""),
-    ("adiabatic wall with a temperature", "cavity_ra1e5_boussinesq.toml", "thermal = \"adiabatic\"", "thermal = \"adiabatic\"\ntemperature = 3.0", "walls.bottom.temperature", "3"),
-    ("wall temperature in a scene without heat", "lid_driven_re100.toml", "[walls.left]\n", "[walls.left]\nthermal = \"isothermal\"\ntemperature = 1.0\n", "walls.left.temperature", ""),
-    ("negative shifting", "cavity_ra1e5_boussinesq.toml", "shifting = 1.0", "shifting = -1.0", "flow.shifting", "-1"),
-    ("negative end time", "cavity_ra1e5_boussinesq.toml", "stop_at_steady = true", "end_time = -1.0", "run.end_time", "-1"),
-    ("no checkpoints kept", "cavity_ra1e5_boussinesq.toml", "stop_at_steady = true", "keep_checkpoints = 0", "run.keep_checkpoints", "0"),
+    (
+        "unknown key",
+        "cavity_ra1e5_boussinesq.toml",
+        "h_factor = 1.3",
+        "h_fctor = 1.3",
+        "resolution.h_fctor",
+        "1.3",
+    ),
+    (
+        "duplicate key",
+        "cavity_ra1e5_boussinesq.toml",
+        "nx = 70 ",
+        "nx = 70\nnx = 80 ",
+        "resolution.nx",
+        "80",
+    ),
+    (
+        "wrong type",
+        "cavity_ra1e5_boussinesq.toml",
+        "nx = 70 ",
+        "nx = \"seventy\" ",
+        "resolution.nx",
+        "\"seventy\"",
+    ),
+    (
+        "missing required key",
+        "cavity_ra1e5_boussinesq.toml",
+        "nx = 70 ",
+        "# nx = 70 ",
+        "resolution.nx",
+        "",
+    ),
+    (
+        "zero viscosity",
+        "cavity_ra1e5_boussinesq.toml",
+        "viscosity = 0.001",
+        "viscosity = 0.0",
+        "fluid.viscosity",
+        "0",
+    ),
+    (
+        "negative viscosity",
+        "cavity_ra1e5_boussinesq.toml",
+        "viscosity = 0.001",
+        "viscosity = -0.001",
+        "fluid.viscosity",
+        "-0.001",
+    ),
+    (
+        "zero conductivity",
+        "slab_conduction_jump.toml",
+        "conductivity = 1.0 ",
+        "conductivity = 0.0 ",
+        "fluid.conductivity",
+        "0",
+    ),
+    (
+        "negative region conductivity",
+        "slab_conduction_jump.toml",
+        "conductivity = 0.01 ",
+        "conductivity = -0.01 ",
+        "regions[0].conductivity",
+        "-0.01",
+    ),
+    (
+        "zero density",
+        "cavity_ra1e5_boussinesq.toml",
+        "density = 998.0",
+        "density = 0.0",
+        "fluid.density",
+        "0",
+    ),
+    (
+        "negative density",
+        "cavity_ra1e5_boussinesq.toml",
+        "density = 998.0",
+        "density = -998.0",
+        "fluid.density",
+        "-998",
+    ),
+    (
+        "zero heat capacity",
+        "cavity_ra1e5_boussinesq.toml",
+        "heat_capacity = 4182.0",
+        "heat_capacity = 0.0",
+        "fluid.heat_capacity",
+        "0",
+    ),
+    (
+        "negative heat capacity",
+        "cavity_ra1e5_boussinesq.toml",
+        "heat_capacity = 4182.0",
+        "heat_capacity = -1.0",
+        "fluid.heat_capacity",
+        "-1",
+    ),
+    (
+        "zero spacing (nx = 0)",
+        "cavity_ra1e5_boussinesq.toml",
+        "nx = 70 ",
+        "nx = 0 ",
+        "resolution.nx",
+        "0",
+    ),
+    (
+        "zero smoothing length",
+        "cavity_ra1e5_boussinesq.toml",
+        "h_factor = 1.3",
+        "h_factor = 0.0",
+        "resolution.h_factor",
+        "0",
+    ),
+    (
+        "zero width",
+        "cavity_ra1e5_boussinesq.toml",
+        "width = 1.0 ",
+        "width = 0.0 ",
+        "geometry.width",
+        "0",
+    ),
+    (
+        "negative Ra",
+        "cavity_ra1e5_boussinesq.toml",
+        "rayleigh = 1e5",
+        "rayleigh = -1e5",
+        "fluid.rayleigh",
+        "-100000",
+    ),
+    (
+        "Ra too large",
+        "cavity_ra1e5_boussinesq.toml",
+        "rayleigh = 1e5",
+        "rayleigh = 1e15",
+        "fluid.rayleigh",
+        "1000000000000000",
+    ),
+    (
+        "zero Pr",
+        "cavity_ra1e5_boussinesq.toml",
+        "prandtl = 0.71",
+        "prandtl = 0.0",
+        "fluid.prandtl",
+        "0",
+    ),
+    (
+        "Pr too large",
+        "cavity_ra1e5_boussinesq.toml",
+        "prandtl = 0.71",
+        "prandtl = 1e6",
+        "fluid.prandtl",
+        "1000000",
+    ),
+    (
+        "domain smaller than the kernel support",
+        "cavity_ra1e5_boussinesq.toml",
+        "nx = 70 ",
+        "nx = 2 ",
+        "resolution.nx",
+        "2",
+    ),
+    (
+        "unknown kernel",
+        "cavity_ra1e5_boussinesq.toml",
+        "\"wendland_c2\"",
+        "\"gaussian\"",
+        "resolution.kernel",
+        "\"gaussian\"",
+    ),
+    (
+        "unknown buoyancy model",
+        "cavity_ra1e5_boussinesq.toml",
+        "\"boussinesq\"",
+        "\"magic\"",
+        "flow.buoyancy",
+        "\"magic\"",
+    ),
+    (
+        "unknown wall",
+        "cavity_ra1e5_boussinesq.toml",
+        "[walls.top]",
+        "[walls.front]",
+        "walls.front",
+        "",
+    ),
+    (
+        "isothermal wall without temperature",
+        "cavity_ra1e5_boussinesq.toml",
+        "temperature = 1.0      # K (hot)",
+        "",
+        "walls.left",
+        "",
+    ),
+    (
+        "adiabatic wall with a temperature",
+        "cavity_ra1e5_boussinesq.toml",
+        "thermal = \"adiabatic\"",
+        "thermal = \"adiabatic\"\ntemperature = 3.0",
+        "walls.bottom.temperature",
+        "3",
+    ),
+    (
+        "wall temperature in a scene without heat",
+        "lid_driven_re100.toml",
+        "[walls.left]\n",
+        "[walls.left]\nthermal = \"isothermal\"\ntemperature = 1.0\n",
+        "walls.left.temperature",
+        "",
+    ),
+    (
+        "negative shifting",
+        "cavity_ra1e5_boussinesq.toml",
+        "shifting = 1.0",
+        "shifting = -1.0",
+        "flow.shifting",
+        "-1",
+    ),
+    (
+        "negative end time",
+        "cavity_ra1e5_boussinesq.toml",
+        "stop_at_steady = true",
+        "end_time = -1.0",
+        "run.end_time",
+        "-1",
+    ),
+    (
+        "no checkpoints kept",
+        "cavity_ra1e5_boussinesq.toml",
+        "stop_at_steady = true",
+        "keep_checkpoints = 0",
+        "run.keep_checkpoints",
+        "0",
+    ),
     ("TOML syntax: unclosed table", "cavity_ra1e5_boussinesq.toml", "[flow]", "[flow", "", ""),
-    ("TOML syntax: bad number", "cavity_ra1e5_boussinesq.toml", "gravity = 9.81", "gravity = 9.81.2", "flow.gravity", "9.81.2"),
+    (
+        "TOML syntax: bad number",
+        "cavity_ra1e5_boussinesq.toml",
+        "gravity = 9.81",
+        "gravity = 9.81.2",
+        "flow.gravity",
+        "9.81.2",
+    ),
 ];
 
 #[test]
@@ -51,7 +261,9 @@ fn every_malformed_case_is_rejected_naming_key_value_and_line() {
         assert!(text.contains(from), "{what}: {from:?} not in {file}");
         let bad = text.replacen(from, to, 1);
         // The last line of the replacement: where the offending key is written.
-        let at = bad[..bad.find(to).unwrap()].matches('\n').count() + 1 + to.trim_end().matches('\n').count();
+        let at = bad[..bad.find(to).unwrap()].matches('\n').count()
+            + 1
+            + to.trim_end().matches('\n').count();
         let path = dir.join(format!("bad_{k}.toml"));
         std::fs::write(&path, &bad).unwrap();
         let out = run(&["check", path.to_str().unwrap()]);
@@ -62,7 +274,10 @@ fn every_malformed_case_is_rejected_naming_key_value_and_line() {
             assert!(err.contains(&format!("`{key}`")), "{what}: key {key} not named in {err}");
         }
         if !value.is_empty() {
-            assert!(err.contains(&format!("= {value}")), "{what}: value {value} not named in {err}");
+            assert!(
+                err.contains(&format!("= {value}")),
+                "{what}: value {value} not named in {err}"
+            );
         }
         if !to.is_empty() && *what != "missing required key" {
             assert!(err.contains(&format!("line {at}:")), "{what}: expected line {at} in {err}");
@@ -75,21 +290,65 @@ fn every_malformed_case_is_rejected_naming_key_value_and_line() {
 /// with the reason.
 #[test]
 fn impossible_runs_are_rejected_with_the_reason() {
-    let out = mpirun(4, &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", tmp("ranks").to_str().unwrap(), "--set", "resolution.nx=4", "--max-steps", "2"]);
+    let out = mpirun(
+        4,
+        &[
+            "run",
+            &case("cavity_ra1e5_boussinesq.toml"),
+            "--out",
+            tmp("ranks").to_str().unwrap(),
+            "--set",
+            "resolution.nx=4",
+            "--max-steps",
+            "2",
+        ],
+    );
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("below the kernel support") && err.contains("fewer ranks"), "{err}");
+    assert!(
+        !out.status.success()
+            && err.contains("below the kernel support")
+            && err.contains("fewer ranks"),
+        "{err}"
+    );
 
     let file = tmp("not-a-dir");
     std::fs::write(&file, "").unwrap();
-    let out = mpirun(2, &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", file.join("sub").to_str().unwrap(), "--max-steps", "2"]);
+    let out = mpirun(
+        2,
+        &[
+            "run",
+            &case("cavity_ra1e5_boussinesq.toml"),
+            "--out",
+            file.join("sub").to_str().unwrap(),
+            "--max-steps",
+            "2",
+        ],
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("creating") && err.contains("sub"), "{err}");
 
     // Checked at start-up, before the case is read or the output folder made.
     let dir = tmp("isa");
-    let out = mpirun_with(2, &[("THERMOSPH_SIMD", "sse9")], &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", dir.to_str().unwrap(), "--max-steps", "2"]);
+    let out = mpirun_with(
+        2,
+        &[("THERMOSPH_SIMD", "sse9")],
+        &[
+            "run",
+            &case("cavity_ra1e5_boussinesq.toml"),
+            "--out",
+            dir.to_str().unwrap(),
+            "--max-steps",
+            "2",
+        ],
+    );
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("error: THERMOSPH_SIMD = \"sse9\"") && err.contains("\"avx2\"") && !err.contains("panicked"), "{err}");
+    assert!(
+        !out.status.success()
+            && err.contains("error: THERMOSPH_SIMD = \"sse9\"")
+            && err.contains("\"avx2\"")
+            && !err.contains("panicked"),
+        "{err}"
+    );
     assert!(!dir.exists(), "the run started");
 }
 
@@ -100,7 +359,19 @@ fn an_error_on_one_rank_ends_the_whole_job() {
     let dir = tmp("one-rank");
     std::fs::create_dir_all(dir.join("summary.json").join("blocker")).unwrap();
     let t0 = std::time::Instant::now();
-    let out = mpirun(2, &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", dir.to_str().unwrap(), "--set", "resolution.nx=20", "--max-steps", "5"]);
+    let out = mpirun(
+        2,
+        &[
+            "run",
+            &case("cavity_ra1e5_boussinesq.toml"),
+            "--out",
+            dir.to_str().unwrap(),
+            "--set",
+            "resolution.nx=20",
+            "--max-steps",
+            "5",
+        ],
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
     assert_ne!(out.status.code(), Some(124), "timed out: the job hung");

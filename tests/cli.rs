@@ -23,14 +23,28 @@ fn check_accepts_every_shipped_case() {
     for path in shipped_cases() {
         let out = run(&["check", path.to_str().unwrap()]);
         let text = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}: {}",
+            path.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
         for word in ["particles:", "h = ", "dt limits", "active effects:", "pipeline stages:"] {
             assert!(text.contains(word), "{}: no `{word}` in\n{text}", path.display());
         }
         // Heated scenes show Ra and Pr, lid-driven ones Re, flows their sound speed.
-        let needs = [("isothermal", "Ra = "), ("isothermal", "Pr = "), ("sliding", "Re = "), ("pressure force", "c0 = ")];
+        let needs = [
+            ("isothermal", "Ra = "),
+            ("isothermal", "Pr = "),
+            ("sliding", "Re = "),
+            ("pressure force", "c0 = "),
+        ];
         for (scene, word) in needs {
-            assert!(!text.contains(scene) || text.contains(word), "{}: no `{word}` in\n{text}", path.display());
+            assert!(
+                !text.contains(scene) || text.contains(word),
+                "{}: no `{word}` in\n{text}",
+                path.display()
+            );
         }
     }
 }
@@ -39,16 +53,33 @@ fn check_accepts_every_shipped_case() {
 fn every_shipped_case_runs_a_few_steps_on_two_ranks() {
     for path in shipped_cases() {
         let dir = tmp("case");
-        let out = mpirun(2, &["run", path.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "5"]);
-        assert!(out.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+        let out = mpirun(
+            2,
+            &["run", path.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "5"],
+        );
+        assert!(
+            out.status.success(),
+            "{}: {}",
+            path.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
         assert_eq!(summary(&dir)["steps"], 5, "{}", path.display());
         // Null where the loop is shorter than a clock tick of /proc/stat.
         let s = summary(&dir);
         let steal = s.get("cpu_steal_fraction").expect("summary has cpu_steal_fraction");
-        assert!(steal.is_null() || steal.as_f64().is_some_and(|f| (0.0..=1.0).contains(&f)), "{}: cpu_steal_fraction {steal}", path.display());
+        assert!(
+            steal.is_null() || steal.as_f64().is_some_and(|f| (0.0..=1.0).contains(&f)),
+            "{}: cpu_steal_fraction {steal}",
+            path.display()
+        );
         // The program's own code is mapped from a file, and the particles are not.
-        let (peak, library) = (s["peak_memory_bytes"].as_u64().unwrap(), s["library_memory_bytes"].as_u64().unwrap());
-        assert!(0 < library && library < peak, "{}: library_memory_bytes {library} of peak_memory_bytes {peak}", path.display());
+        let (peak, library) =
+            (s["peak_memory_bytes"].as_u64().unwrap(), s["library_memory_bytes"].as_u64().unwrap());
+        assert!(
+            0 < library && library < peak,
+            "{}: library_memory_bytes {library} of peak_memory_bytes {peak}",
+            path.display()
+        );
     }
 }
 
@@ -86,7 +117,8 @@ fn check_rejects_an_unknown_key_and_a_wrong_type() {
 
 #[test]
 fn check_rejects_the_hydrostatic_split_without_gravity_on_the_equation_of_state() {
-    let text = seed_text().replace("shifting = 1.0 ", "subtract_hydrostatic = true\nshifting = 1.0 ");
+    let text =
+        seed_text().replace("shifting = 1.0 ", "subtract_hydrostatic = true\nshifting = 1.0 ");
     let err = check_error(&text);
     assert!(err.contains("flow.subtract_hydrostatic") && err.contains("gravity"), "{err}");
 }
@@ -101,7 +133,11 @@ fn check_rejects_effects_the_scene_does_not_have() {
     let err = check_error(&slab.replace("conductivity = 1.0 ", "# no conductivity "));
     assert!(err.contains("fluid.conductivity"), "{err}");
     let lid = std::fs::read_to_string(root().join("cases/lid_driven_re100.toml")).unwrap();
-    let err = check_error(&lid.replace("[walls.left]\n", "[walls.left]\nthermal = \"isothermal\"\ntemperature = 1.0\n"));
+    let err =
+        check_error(&lid.replace(
+            "[walls.left]\n",
+            "[walls.left]\nthermal = \"isothermal\"\ntemperature = 1.0\n",
+        ));
     assert!(err.contains("walls.left") && err.contains("[thermal]"), "{err}");
 }
 
@@ -130,13 +166,27 @@ fn check_lists_the_unused_keys() {
     let dir = tmp("unused");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("slab.toml");
-    std::fs::write(&path, slab.replace("[thermal]\n", "[thermal]\nadiabatic_walls = \"mirror\"\nreference_temperature = 0.3\n")).unwrap();
+    std::fs::write(
+        &path,
+        slab.replace(
+            "[thermal]\n",
+            "[thermal]\nadiabatic_walls = \"mirror\"\nreference_temperature = 0.3\n",
+        ),
+    )
+    .unwrap();
     let out = run(&["check", path.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().find(|l| l.starts_with("unused")).expect("an unused line");
-    assert!(line.contains("thermal.adiabatic_walls (line 34)") && line.contains("thermal.reference_temperature (line 35)"), "{line}");
+    assert!(
+        line.contains("thermal.adiabatic_walls (line 34)")
+            && line.contains("thermal.reference_temperature (line 35)"),
+        "{line}"
+    );
     let seed = run(&["check", root().join("cases/cavity_ra1e5_boussinesq.toml").to_str().unwrap()]);
-    assert!(!String::from_utf8_lossy(&seed.stdout).contains("unused"), "the seed case uses every key");
+    assert!(
+        !String::from_utf8_lossy(&seed.stdout).contains("unused"),
+        "the seed case uses every key"
+    );
 }
 
 /// `check` names the instruction set the run would take on this machine, and the one
@@ -152,10 +202,17 @@ fn check_names_the_instruction_set() {
         }
         let out = c.output().unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        String::from_utf8_lossy(&out.stdout).lines().find(|l| l.starts_with("instruction set on this machine: ")).expect("an instruction-set line").to_string()
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .find(|l| l.starts_with("instruction set on this machine: "))
+            .expect("an instruction-set line")
+            .to_string()
     };
     let detected = line(None);
-    assert!(["scalar", "avx2", "avx512"].iter().any(|n| detected.contains(&format!(": {n} "))), "{detected}");
+    assert!(
+        ["scalar", "avx2", "avx512"].iter().any(|n| detected.contains(&format!(": {n} "))),
+        "{detected}"
+    );
     assert!(line(Some("scalar")).contains(": scalar "));
 }
 
@@ -166,8 +223,17 @@ fn check_lists_the_defaulted_keys() {
     let out = run(&["check", case.to_str().unwrap(), "--set", "run.keep_checkpoints=5"]);
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().find(|l| l.starts_with("defaults taken:")).expect("a defaults line");
-    assert!(line.contains("run.checkpoint_steps = 10000") && line.contains("flow.subtract_hydrostatic = false"), "{line}");
-    assert!(!line.contains("keep_checkpoints") && !line.contains("resolution.nx") && !line.contains("flow.shifting"), "{line}");
+    assert!(
+        line.contains("run.checkpoint_steps = 10000")
+            && line.contains("flow.subtract_hydrostatic = false"),
+        "{line}"
+    );
+    assert!(
+        !line.contains("keep_checkpoints")
+            && !line.contains("resolution.nx")
+            && !line.contains("flow.shifting"),
+        "{line}"
+    );
 }
 
 /// The step-0 snapshot holds the initial lattice in global-id order with its attributes.
@@ -175,7 +241,19 @@ fn check_lists_the_defaulted_keys() {
 fn snapshots_read_back_with_the_values_written() {
     let case = root().join("cases/cavity_ra1e3_boussinesq.toml");
     let dir = tmp("h5");
-    let out = mpirun(2, &["run", case.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "3", "--set", "resolution.nx=20"]);
+    let out = mpirun(
+        2,
+        &[
+            "run",
+            case.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "--max-steps",
+            "3",
+            "--set",
+            "resolution.nx=20",
+        ],
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let f = hdf5::File::open(dir.join("snap_000000.h5")).unwrap();
     let gid: Vec<u64> = f.dataset("gid").unwrap().read_raw().unwrap();
@@ -208,30 +286,61 @@ fn the_timing_log_has_every_step_and_adds_up_to_the_summary() {
     let case = root().join("cases/cavity_ra1e5_boussinesq.toml");
     let dir = tmp("timing");
     let d = dir.to_str().unwrap();
-    let args = ["run", case.to_str().unwrap(), "--out", d, "--set", "resolution.nx=24", "--set", "run.checkpoint_steps=7", "--timing"];
+    let args = [
+        "run",
+        case.to_str().unwrap(),
+        "--out",
+        d,
+        "--set",
+        "resolution.nx=24",
+        "--set",
+        "run.checkpoint_steps=7",
+        "--timing",
+    ];
     mpirun_ok(2, &[&args[..], &["--max-steps", "20"]].concat());
     let first = std::fs::read_to_string(dir.join("timing.csv")).unwrap();
     mpirun_ok(2, &[&args[..], &["--max-steps", "30", "--restart", "latest"]].concat());
     let again = std::fs::read_to_string(dir.join("timing.csv")).unwrap();
     let s = summary(&dir);
     let loop_seconds = s["loop_seconds"].as_f64().unwrap();
-    let comm: Vec<f64> = s["communication_seconds"].as_array().unwrap().iter().map(|c| c.as_f64().unwrap()).collect();
+    let comm: Vec<f64> = s["communication_seconds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_f64().unwrap())
+        .collect();
     assert_eq!(comm.len(), 2, "{comm:?}");
     let queued = s["run_queue_fraction"].as_array().unwrap();
-    assert!(queued.len() == 2 && queued.iter().all(|q| (0.0..=1.0).contains(&q.as_f64().unwrap())), "run_queue_fraction {queued:?}");
+    assert!(
+        queued.len() == 2 && queued.iter().all(|q| (0.0..=1.0).contains(&q.as_f64().unwrap())),
+        "run_queue_fraction {queued:?}"
+    );
     for (text, steps) in [(&first, 1..=20), (&again, 21..=30)] {
         let mut lines = text.lines();
-        assert_eq!(lines.next(), Some("step,seconds_rank0,communication_rank0,seconds_rank1,communication_rank1"));
-        let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+        assert_eq!(
+            lines.next(),
+            Some("step,seconds_rank0,communication_rank0,seconds_rank1,communication_rank1")
+        );
+        let rows: Vec<Vec<f64>> =
+            lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
         assert_eq!(rows.iter().map(|r| r[0] as u64).collect::<Vec<_>>(), steps.collect::<Vec<_>>());
         for r in &rows {
             assert!((0.0 <= r[2] && r[2] <= r[1]) && (0.0 <= r[4] && r[4] <= r[3]), "{r:?}");
         }
         if text == &again {
             for rank in 0..2 {
-                let (sum_comm, sum_steps) = rows.iter().fold((0.0, 0.0), |(c, t), r| (c + r[2 + 2 * rank], t + r[1 + 2 * rank]));
-                assert!((sum_comm - comm[rank]).abs() < 1e-6, "rank {rank}: the steps' {sum_comm} s in MPI calls against the summary's {}", comm[rank]);
-                assert!(rank > 0 || sum_steps <= loop_seconds + 1e-6, "the steps' {sum_steps} s against a loop of {loop_seconds} s");
+                let (sum_comm, sum_steps) = rows
+                    .iter()
+                    .fold((0.0, 0.0), |(c, t), r| (c + r[2 + 2 * rank], t + r[1 + 2 * rank]));
+                assert!(
+                    (sum_comm - comm[rank]).abs() < 1e-6,
+                    "rank {rank}: the steps' {sum_comm} s in MPI calls against the summary's {}",
+                    comm[rank]
+                );
+                assert!(
+                    rank > 0 || sum_steps <= loop_seconds + 1e-6,
+                    "the steps' {sum_steps} s against a loop of {loop_seconds} s"
+                );
             }
         }
     }
@@ -246,7 +355,17 @@ fn snapshots_hold_only_the_fields_the_scene_has() {
         ("slab_conduction_jump.toml", ["pressure", "acceleration", "velocity"], "temperature"),
     ] {
         let dir = tmp("fields");
-        let out = mpirun(2, &["run", root().join("cases").join(case).to_str().unwrap(), "--out", dir.to_str().unwrap(), "--max-steps", "3"]);
+        let out = mpirun(
+            2,
+            &[
+                "run",
+                root().join("cases").join(case).to_str().unwrap(),
+                "--out",
+                dir.to_str().unwrap(),
+                "--max-steps",
+                "3",
+            ],
+        );
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let f = hdf5::File::open(dir.join("snap_000001.h5")).unwrap();
         let names = f.member_names().unwrap();
@@ -262,14 +381,26 @@ fn snapshots_hold_only_the_fields_the_scene_has() {
 fn a_run_that_blows_up_stops_with_the_cause_and_a_final_snapshot() {
     let dir = tmp("blowup");
     let case = root().join("cases/hydrostatic_tank.toml");
-    let sets = ["--set", "resolution.nx=20", "--set", "flow.artificial_viscosity=0", "--set", "flow.subtract_hydrostatic=false"];
-    let out = mpirun(2, &[&["run", case.to_str().unwrap(), "--out", dir.to_str().unwrap()][..], &sets].concat());
+    let sets = [
+        "--set",
+        "resolution.nx=20",
+        "--set",
+        "flow.artificial_viscosity=0",
+        "--set",
+        "flow.subtract_hydrostatic=false",
+    ];
+    let out = mpirun(
+        2,
+        &[&["run", case.to_str().unwrap(), "--out", dir.to_str().unwrap()][..], &sets].concat(),
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "a guard stop's exit code (124: the job hung): {err}");
     let line = err.lines().find(|l| l.contains("stopped:")).unwrap_or_else(|| panic!("{err}"));
     let causes = ["left the domain", "entered the", "number density", "non-finite"];
     assert!(line.contains("fluid particle") && causes.iter().any(|c| line.contains(c)), "{line}");
-    let digits = |t: &str| -> u64 { t.chars().take_while(|c| c.is_ascii_digit()).collect::<String>().parse().unwrap() };
+    let digits = |t: &str| -> u64 {
+        t.chars().take_while(|c| c.is_ascii_digit()).collect::<String>().parse().unwrap()
+    };
     let step = digits(line.split("after step ").nth(1).unwrap());
     let path = line.split("final snapshot ").nth(1).unwrap();
     let snap = &path[..path.find(".h5").unwrap() + 3];
@@ -279,27 +410,50 @@ fn a_run_that_blows_up_stops_with_the_cause_and_a_final_snapshot() {
     // No run continues from that state: named, it is refused; `latest` passes over it to the
     // snapshot before.
     let again = |restart: &str, max_steps: &str| {
-        let args = ["run", case.to_str().unwrap(), "--out", dir.to_str().unwrap(), "--restart", restart, "--set", max_steps];
+        let args = [
+            "run",
+            case.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "--restart",
+            restart,
+            "--set",
+            max_steps,
+        ];
         mpirun(2, &[&args[..], &sets].concat())
     };
     let named = again(snap, "run.max_steps=1000000");
     let err = String::from_utf8_lossy(&named.stderr);
-    assert!(!named.status.success() && err.contains("a guard stopped the run in this state"), "{err}");
+    assert!(
+        !named.status.success() && err.contains("a guard stopped the run in this state"),
+        "{err}"
+    );
     let latest = again("latest", &format!("run.max_steps={}", step - 1));
     let err = String::from_utf8_lossy(&latest.stderr);
-    assert!(latest.status.success() && err.contains("a guard stopped the run in this state"), "{err}");
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        latest.status.success() && err.contains("a guard stopped the run in this state"),
+        "{err}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert!(summary["restarted_from"].as_str().unwrap().ends_with("snap_000000.h5"), "{summary}");
     // The continued run wrote its own snapshots beside the guard's, which is still there.
     let f = hdf5::File::open(snap).unwrap();
-    assert_eq!(f.attr("step").unwrap().read_scalar::<u64>().unwrap(), step, "{snap} was written over");
+    assert_eq!(
+        f.attr("step").unwrap().read_scalar::<u64>().unwrap(),
+        step,
+        "{snap} was written over"
+    );
 }
 
 /// A fixed time step above the stability limits is rejected, naming the limit.
 #[test]
 fn check_rejects_a_time_step_above_the_stability_limit() {
     let err = check_error(&seed_text().replace("[run]\n", "[run]\ntime_step = 100.0\n"));
-    assert!(err.contains("run.time_step") && err.contains("100") && err.contains("stability limit"), "{err}");
+    assert!(
+        err.contains("run.time_step") && err.contains("100") && err.contains("stability limit"),
+        "{err}"
+    );
 }
 
 /// An error on the ranks ends the job with a non-zero exit and the cause, not a hang.
@@ -323,15 +477,40 @@ fn summary_centre_lines_are_those_of_all_fluid_particles() {
     let name = "lid_driven_re100.toml";
     let sets = ["resolution.nx=24".to_string()];
     let text = std::fs::read_to_string(case(name)).unwrap();
-    let prm = thermosph::params::derive(&thermosph::case::parse(&text, &sets).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
-    assert_eq!(prm.kernel, thermosph::kernel::KernelKind::WendlandC2, "the test builds the case's kernel");
+    let prm = thermosph::params::derive(
+        &thermosph::case::parse(&text, &sets).unwrap(),
+        &text,
+        &["resolution.nx".to_string()],
+    )
+    .unwrap();
+    assert_eq!(
+        prm.kernel,
+        thermosph::kernel::KernelKind::WendlandC2,
+        "the test builds the case's kernel"
+    );
     let dir = tmp("centre_lines");
-    mpirun_ok(2, &["run", &case(name), "--out", dir.to_str().unwrap(), "--max-steps", "200", "--set", &sets[0]]);
+    mpirun_ok(
+        2,
+        &[
+            "run",
+            &case(name),
+            "--out",
+            dir.to_str().unwrap(),
+            "--max-steps",
+            "200",
+            "--set",
+            &sets[0],
+        ],
+    );
     let f = hdf5::File::open(last_snapshot(&dir)).unwrap();
     let kind: Vec<u8> = f.dataset("kind").unwrap().read_raw().unwrap();
     let xy = |name: &str| -> Vec<thermosph::math::Vector> {
         let v: Vec<f64> = f.dataset(name).unwrap().read_raw().unwrap();
-        v.chunks_exact(2).zip(&kind).filter(|(_, &k)| k == 0).map(|(c, _)| thermosph::math::Vector::new(c[0], c[1])).collect()
+        v.chunks_exact(2)
+            .zip(&kind)
+            .filter(|(_, &k)| k == 0)
+            .map(|(c, _)| thermosph::math::Vector::new(c[0], c[1]))
+            .collect()
     };
     let (pos, vel) = (xy("position"), xy("velocity"));
     let k = WendlandC2::new(prm.h);
@@ -343,7 +522,8 @@ fn summary_centre_lines_are_those_of_all_fluid_particles() {
     assert_eq!(s["v_max"].as_f64().unwrap(), want.v_max / unit);
     assert_eq!(s["y_u_max"].as_f64().unwrap(), want.y_u_max / prm.length);
     let lid = prm.walls.iter().find(|w| w.side == "top").unwrap().velocity.x;
-    let errors = lid_driven_errors(&k, &pos, &vel, prm.width, lid, lid * prm.width / prm.nu).expect("Re = 100");
+    let errors = lid_driven_errors(&k, &pos, &vel, prm.width, lid, lid * prm.width / prm.nu)
+        .expect("Re = 100");
     assert_eq!(s["lid_driven"]["l2_u"].as_f64().unwrap(), errors.l2_u);
     assert_eq!(s["lid_driven"]["l2_v"].as_f64().unwrap(), errors.l2_v);
 }
@@ -365,11 +545,28 @@ fn the_accuracy_study_runs_in_quick_mode() {
     };
     let o = study(&["-c", "import study; [print(f'{ra:.0e},{nx},{k},{o}') for ra, nx, k, o in study.plan(True, None)]"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let mut planned: Vec<String> = String::from_utf8_lossy(&o.stdout).lines().map(String::from).collect();
+    let mut planned: Vec<String> =
+        String::from_utf8_lossy(&o.stdout).lines().map(String::from).collect();
     assert_eq!(planned.len(), 11, "the quick plan: {planned:?}");
-    let o = study(&["study.py", "--quick", "--ranks", "2", "--bin", BIN, "--out", out.to_str().unwrap(), "--runs", runs.to_str().unwrap()]);
+    let o = study(&[
+        "study.py",
+        "--quick",
+        "--ranks",
+        "2",
+        "--bin",
+        BIN,
+        "--out",
+        out.to_str().unwrap(),
+        "--runs",
+        runs.to_str().unwrap(),
+    ]);
     assert_ne!(o.status.code(), Some(124), "the quick study took over 15 minutes");
-    assert!(o.status.success(), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
     let csv = std::fs::read_to_string(out.join("study.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
@@ -385,16 +582,33 @@ fn the_accuracy_study_runs_in_quick_mode() {
     for r in &rows {
         let (run, status) = (r[..4].join(","), r[col("status")]);
         if run == stops {
-            assert!(status.starts_with("failed: after step") && status.contains("fluid particle") && status.contains("entered the"), "{run}: {status}");
+            assert!(
+                status.starts_with("failed: after step")
+                    && status.contains("fluid particle")
+                    && status.contains("entered the"),
+                "{run}: {status}"
+            );
         } else {
             assert!(status == "steady" || status == "end time", "{run}: {status}");
         }
     }
     // The finest Wendland C2 run at Ra = 1e3 has Nu within 2% of de Vahl Davis.
-    let finest = rows.iter().find(|r| r[1] == "24" && r[2] == "wendland_c2" && r[3] == "baseline").expect("24 x 24 run");
+    let finest = rows
+        .iter()
+        .find(|r| r[1] == "24" && r[2] == "wendland_c2" && r[3] == "baseline")
+        .expect("24 x 24 run");
     let nu_err: f64 = finest[col("Nu_err_%")].parse().unwrap();
     assert!(nu_err.abs() < 2.0, "Nu error {nu_err}% at 24 x 24");
-    for f in ["study.md", "study.json", "error_vs_time.png", "error_vs_resolution.png", "profiles_ra1e3.png"] {
-        assert!(std::fs::metadata(out.join(f)).map(|m| m.len() > 0).unwrap_or(false), "{f} missing");
+    for f in [
+        "study.md",
+        "study.json",
+        "error_vs_time.png",
+        "error_vs_resolution.png",
+        "profiles_ra1e3.png",
+    ] {
+        assert!(
+            std::fs::metadata(out.join(f)).map(|m| m.len() > 0).unwrap_or(false),
+            "{f} missing"
+        );
     }
 }

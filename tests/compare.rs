@@ -37,13 +37,28 @@ fn write(dir: &Path, name: &str, s: Spec) -> PathBuf {
     }
     if keep("kind") {
         if s.kind_type_u64 {
-            f.new_dataset::<u64>().shape([n]).create("kind").unwrap().write_raw(&vec![0u64; n]).unwrap();
+            f.new_dataset::<u64>()
+                .shape([n])
+                .create("kind")
+                .unwrap()
+                .write_raw(&vec![0u64; n])
+                .unwrap();
         } else {
-            f.new_dataset::<u8>().shape([n]).create("kind").unwrap().write_raw(&vec![0u8; n]).unwrap();
+            f.new_dataset::<u8>()
+                .shape([n])
+                .create("kind")
+                .unwrap()
+                .write_raw(&vec![0u8; n])
+                .unwrap();
         }
     }
     if keep("id") {
-        f.new_dataset::<u64>().shape([n]).create("id").unwrap().write_raw(&(0..n as u64).collect::<Vec<_>>()).unwrap();
+        f.new_dataset::<u64>()
+            .shape([n])
+            .create("id")
+            .unwrap()
+            .write_raw(&(0..n as u64).collect::<Vec<_>>())
+            .unwrap();
     }
     path
 }

@@ -27,12 +27,15 @@ const RA_1E5: f64 = 68.59;
 /// `peak` (a/L); returns the largest fluid speed over the run as a fraction of `peak` and the
 /// largest kinetic energy as a fraction of that of the whole fluid at `peak`.
 fn hold(case: &str, overrides: &[&str], steps: u64, peak: f64) -> (f64, f64) {
-    let text = std::fs::read_to_string(format!("{}/cases/{case}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let text =
+        std::fs::read_to_string(format!("{}/cases/{case}", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
     let c = case::parse(&text, &sets).expect("case parses");
     let prm = params::derive(&c, &text, &[]).expect("case is valid");
     let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
-    let fluid = |s: &Solver<SerialDomain>| -> Vec<usize> { (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect() };
+    let fluid = |s: &Solver<SerialDomain>| -> Vec<usize> {
+        (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect()
+    };
     let n_fluid = fluid(&s).len();
     let peak_speed = peak * prm.alpha / prm.length;
     let bound = 0.5 * prm.mass * n_fluid as f64 * peak_speed.powi(2);
@@ -46,12 +49,24 @@ fn hold(case: &str, overrides: &[&str], steps: u64, peak: f64) -> (f64, f64) {
         most_energy = most_energy.max(ke);
     }
     assert_eq!(fluid(&s).len(), n_fluid, "{case}: fluid particles lost");
-    let b = s.energy_budget().unwrap_or_else(|| panic!("{case}: a heated scene without an energy budget"));
-    assert!(b.relative_residual.abs() < 1e-12, "{case}: energy budget off by {:e} of the heat through the walls", b.relative_residual);
+    let b = s
+        .energy_budget()
+        .unwrap_or_else(|| panic!("{case}: a heated scene without an energy budget"));
+    assert!(
+        b.relative_residual.abs() < 1e-12,
+        "{case}: energy budget off by {:e} of the heat through the walls",
+        b.relative_residual
+    );
     let (speed, energy) = (fastest / peak_speed, most_energy / bound);
     println!("{case}: {steps} steps to t = {:.4e} s; energy budget {:.1e}; fastest particle {speed:.3} of the steady peak {peak} a/L, kinetic energy {energy:.3} of the bound", s.time, b.relative_residual);
-    assert!(speed < 2.0, "{case}: a fluid particle at {speed:.3} times the steady peak speed {peak} a/L");
-    assert!(energy < 1.0, "{case}: kinetic energy {energy:.3} of the whole fluid at the steady peak speed {peak} a/L");
+    assert!(
+        speed < 2.0,
+        "{case}: a fluid particle at {speed:.3} times the steady peak speed {peak} a/L"
+    );
+    assert!(
+        energy < 1.0,
+        "{case}: kinetic energy {energy:.3} of the whole fluid at the steady peak speed {peak} a/L"
+    );
     (speed, energy)
 }
 

@@ -45,11 +45,13 @@ fn momentum_is_conserved_without_walls_or_body_force() {
     assert!(prm.effects().iter().any(|e| e == "artificial viscosity"));
     let mut p = initial_particles(&prm);
     for i in 0..p.len() {
-        p.vel.as_mut().expect("velocity")[i] = Vector::new(noise(2 * i as u64), noise(2 * i as u64 + 1)) * 0.5;
+        p.vel.as_mut().expect("velocity")[i] =
+            Vector::new(noise(2 * i as u64), noise(2 * i as u64 + 1)) * 0.5;
     }
     let mut s = Solver::new(prm, p, SerialDomain).unwrap();
     let before = s.local_momentum();
-    let scale: f64 = (0..s.p.n_owned).map(|i| s.prm.mass * s.p.vel.as_ref().expect("velocity")[i].norm()).sum();
+    let scale: f64 =
+        (0..s.p.n_owned).map(|i| s.prm.mass * s.p.vel.as_ref().expect("velocity")[i].norm()).sum();
     for _ in 0..200 {
         s.advance().unwrap();
     }
@@ -93,7 +95,10 @@ fn thermal_energy_is_conserved_with_adiabatic_walls() {
 
 #[test]
 fn thermal_energy_is_conserved_with_mirrored_adiabatic_walls() {
-    conserves_thermal_energy(&ADIABATIC_BOX.replace("initial_temperature = 0.5", "initial_temperature = 0.5\n    adiabatic_walls = \"mirror\""));
+    conserves_thermal_energy(&ADIABATIC_BOX.replace(
+        "initial_temperature = 0.5",
+        "initial_temperature = 0.5\n    adiabatic_walls = \"mirror\"",
+    ));
 }
 
 fn conserves_thermal_energy(text: &str) {
@@ -115,12 +120,18 @@ fn conserves_thermal_energy(text: &str) {
         s.advance().unwrap();
     }
     let after = s.local_thermal_energy();
-    assert!(((after - before) / before).abs() < 1e-12, "relative energy change {:e}", (after - before) / before);
+    assert!(
+        ((after - before) / before).abs() < 1e-12,
+        "relative energy change {:e}",
+        (after - before) / before
+    );
     // Heat did flow: the sharp front has spread.
     let t = s.p.temp.as_ref().unwrap();
-    let mixed = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID && t[i] > 0.05 && t[i] < 0.95).count();
+    let mixed =
+        (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID && t[i] > 0.05 && t[i] < 0.95).count();
     assert!(mixed > 20, "only {mixed} particles between the two temperatures");
-    let speed = (0..s.p.n_owned).map(|i| s.p.vel.as_ref().expect("velocity")[i].norm()).fold(0.0, f64::max);
+    let speed =
+        (0..s.p.n_owned).map(|i| s.p.vel.as_ref().expect("velocity")[i].norm()).fold(0.0, f64::max);
     assert!(speed > 0.0, "buoyancy moved nothing");
 }
 
@@ -144,10 +155,19 @@ fn steady_conduction_between_isothermal_walls_is_linear() {
         }
     }
     // Largest error sits in the corners, where the adiabatic wall average is one-sided.
-    assert!(worst < 3e-3, "largest deviation from the linear profile {worst} at {at:?}, t = {}", s.time);
+    assert!(
+        worst < 3e-3,
+        "largest deviation from the linear profile {worst} at {at:?}, t = {}",
+        s.time
+    );
     let w = s.windows.last().unwrap();
     // Nu = 1 for pure conduction; the corner wall particles add a little heat near the corners.
-    assert!((w.nu_hot - 1.0).abs() < 0.02 && (w.nu_cold - 1.0).abs() < 0.02, "Nu {} / {}", w.nu_hot, w.nu_cold);
+    assert!(
+        (w.nu_hot - 1.0).abs() < 0.02 && (w.nu_cold - 1.0).abs() < 0.02,
+        "Nu {} / {}",
+        w.nu_hot,
+        w.nu_cold
+    );
 }
 
 /// With exact zero-flux (mirrored) adiabatic walls, pure conduction carries exactly the
@@ -155,9 +175,14 @@ fn steady_conduction_between_isothermal_walls_is_linear() {
 /// at h = 1.3 dx, which Nu once came out short by).
 #[test]
 fn conduction_nusselt_is_one_for_every_kernel() {
-    for (kernel, h_factor) in [("wendland_c2", 1.3), ("quintic_spline", 1.0), ("cubic_spline", 1.3)] {
-        let text = SLAB.replace("nx = 30", &format!("nx = 20\nkernel = \"{kernel}\"\nh_factor = {h_factor}"))
-            .replace("initial_temperature = 1.0", "initial_temperature = 1.0\nadiabatic_walls = \"mirror\"");
+    for (kernel, h_factor) in [("wendland_c2", 1.3), ("quintic_spline", 1.0), ("cubic_spline", 1.3)]
+    {
+        let text = SLAB
+            .replace("nx = 30", &format!("nx = 20\nkernel = \"{kernel}\"\nh_factor = {h_factor}"))
+            .replace(
+                "initial_temperature = 1.0",
+                "initial_temperature = 1.0\nadiabatic_walls = \"mirror\"",
+            );
         let prm = params(&text);
         let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
         while s.time < s.prm.end_time && !s.is_steady() {
@@ -165,7 +190,12 @@ fn conduction_nusselt_is_one_for_every_kernel() {
         }
         assert!(s.is_steady(), "{kernel}: not steady by t = {}", s.time);
         let w = s.windows.last().unwrap();
-        assert!((w.nu_hot - 1.0).abs() < 1e-4 && (w.nu_cold - 1.0).abs() < 1e-4, "{kernel}: Nu {} / {}", w.nu_hot, w.nu_cold);
+        assert!(
+            (w.nu_hot - 1.0).abs() < 1e-4 && (w.nu_cold - 1.0).abs() < 1e-4,
+            "{kernel}: Nu {} / {}",
+            w.nu_hot,
+            w.nu_cold
+        );
     }
 }
 
@@ -319,8 +349,16 @@ fn viscous_force_of_a_parabolic_profile_is_exact_on_the_lattice() {
 /// 5 s (150 sound crossings): the largest fluid speed over all steps in units of sqrt(g H), and
 /// the largest displacement from the initial rows in particle spacings.
 fn hydrostatic_tank(split: bool) -> (f64, f64) {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hydrostatic_tank.toml")).unwrap();
-    let sets = ["resolution.nx=20".to_string(), "run.end_time=5.0".into(), format!("flow.subtract_hydrostatic={split}")];
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/cases/hydrostatic_tank.toml"
+    ))
+    .unwrap();
+    let sets = [
+        "resolution.nx=20".to_string(),
+        "run.end_time=5.0".into(),
+        format!("flow.subtract_hydrostatic={split}"),
+    ];
     let c = case::parse(&text, &sets).expect("case parses");
     let prm = params::derive(&c, &text, &[]).expect("case is valid");
     let start = initial_particles(&prm);
@@ -329,16 +367,23 @@ fn hydrostatic_tank(split: bool) -> (f64, f64) {
     let mut speed = 0.0f64;
     while s.time < prm.end_time {
         s.advance().unwrap();
-        speed = fluid.iter().map(|&i| s.p.vel.as_ref().expect("velocity")[i].norm()).fold(speed, f64::max);
+        speed = fluid
+            .iter()
+            .map(|&i| s.p.vel.as_ref().expect("velocity")[i].norm())
+            .fold(speed, f64::max);
     }
-    let by_gid = |p: &thermosph::particles::Particles, g: u64| p.pos[p.gid.iter().position(|&x| x == g).unwrap()];
-    let moved = fluid.iter().map(|&i| (s.p.pos[i] - by_gid(&start, s.p.gid[i])).norm()).fold(0.0, f64::max);
+    let by_gid = |p: &thermosph::particles::Particles, g: u64| {
+        p.pos[p.gid.iter().position(|&x| x == g).unwrap()]
+    };
+    let moved =
+        fluid.iter().map(|&i| (s.p.pos[i] - by_gid(&start, s.p.gid[i])).norm()).fold(0.0, f64::max);
     (speed / (prm.gravity * prm.height).sqrt(), moved / prm.dx)
 }
 
 #[test]
 fn hydrostatic_tank_stays_at_rest_and_layered() {
-    let ((speed, moved), (speed_plain, moved_plain)) = (hydrostatic_tank(true), hydrostatic_tank(false));
+    let ((speed, moved), (speed_plain, moved_plain)) =
+        (hydrostatic_tank(true), hydrostatic_tank(false));
     println!("hydrostatic tank over 5 s: largest speed {speed:.3e} sqrt(g H), displacement {moved:.3e} dx with the split; {speed_plain:.3e}, {moved_plain:.3e} without");
     assert!(speed < 5e-3, "spurious speed {speed} sqrt(g H)");
     assert!(moved < 0.05, "particles moved {moved} spacings from their rows");
@@ -347,9 +392,18 @@ fn hydrostatic_tank_stays_at_rest_and_layered() {
 /// The Ra = 1e5 cavity case at 16 x 16, its fluid particles moved off the lattice by up to
 /// 0.1 dx.
 fn disordered_cavity() -> (Params, Particles) {
-    let text = std::fs::read_to_string(format!("{}/cases/cavity_ra1e5_boussinesq.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let text = std::fs::read_to_string(format!(
+        "{}/cases/cavity_ra1e5_boussinesq.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
     let overrides = vec!["resolution.nx=16".to_string()];
-    let prm = params::derive(&case::parse(&text, &overrides).unwrap(), &text, &["resolution.nx".to_string()]).unwrap();
+    let prm = params::derive(
+        &case::parse(&text, &overrides).unwrap(),
+        &text,
+        &["resolution.nx".to_string()],
+    )
+    .unwrap();
     let mut p = initial_particles(&prm);
     for i in 0..p.len() {
         if p.kind[i] == FLUID {
@@ -387,7 +441,15 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
         pressure: Some(PressureForce { mass: prm.mass, split: None }),
         viscous: Some(ViscousForce::new(prm.mass, prm.mu)),
         artificial_viscosity: Some(ArtificialViscosity::new(prm.mass, 0.1, prm.c0, prm.h)),
-        conduction: Some(Conduction::new(prm.mass, prm.k, prm.laplacian_scale, prm.h, prm.support, &prm.walls, true)),
+        conduction: Some(Conduction::new(
+            prm.mass,
+            prm.k,
+            prm.laplacian_scale,
+            prm.h,
+            prm.support,
+            &prm.walls,
+            true,
+        )),
     };
     let alone = [
         PairTerms { shifting: all.shifting, ..Default::default() },
@@ -407,13 +469,27 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
     };
     let (one_pass, heat) = evaluate(std::slice::from_ref(&all));
     let (in_turn, heat_in_turn) = evaluate(&alone);
-    assert!(one_pass.acc.as_ref().unwrap().iter().any(|a| a.norm() > 0.0) && heat.iter().any(|h| *h != 0.0), "no forces or heat");
+    assert!(
+        one_pass.acc.as_ref().unwrap().iter().any(|a| a.norm() > 0.0)
+            && heat.iter().any(|h| *h != 0.0),
+        "no forces or heat"
+    );
     let first_difference = |a: &[Vector], b: &[Vector]| a.iter().zip(b).position(|(x, y)| x != y);
-    for (name, a, b) in [("acceleration", &one_pass.acc, &in_turn.acc), ("shift", &one_pass.shift, &in_turn.shift)] {
-        assert_eq!(first_difference(a.as_ref().unwrap(), b.as_ref().unwrap()), None, "{name}: first particle that differs");
+    for (name, a, b) in
+        [("acceleration", &one_pass.acc, &in_turn.acc), ("shift", &one_pass.shift, &in_turn.shift)]
+    {
+        assert_eq!(
+            first_difference(a.as_ref().unwrap(), b.as_ref().unwrap()),
+            None,
+            "{name}: first particle that differs"
+        );
     }
     let rates = (one_pass.energy_rate.unwrap(), in_turn.energy_rate.unwrap());
-    assert_eq!(rates.0.iter().zip(&rates.1).position(|(x, y)| x != y), None, "dU/dt: first particle that differs");
+    assert_eq!(
+        rates.0.iter().zip(&rates.1).position(|(x, y)| x != y),
+        None,
+        "dU/dt: first particle that differs"
+    );
     assert_eq!(heat, heat_in_turn);
 }
 
@@ -430,7 +506,10 @@ fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
     let weight = |j: usize| match p.kind[j] {
         FLUID => 1.0,
         k => {
-            let t = prm.walls[(k - 1) as usize].temperature.or(p.temp.as_ref().map(|t| t[j])).unwrap_or(prm.t_ref);
+            let t = prm.walls[(k - 1) as usize]
+                .temperature
+                .or(p.temp.as_ref().map(|t| t[j]))
+                .unwrap_or(prm.t_ref);
             prm.rest_density(p.pos[j].y, t) / prm.rho0
         }
     };
@@ -450,10 +529,17 @@ fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
         };
         let mut checked = 0;
         for i in (0..n_owned).filter(|&i| p.kind[i] == FLUID) {
-            let mut partners: Vec<usize> = (0..p.len()).filter(|&j| distance(i, j) < kernel.support()).collect();
+            let mut partners: Vec<usize> =
+                (0..p.len()).filter(|&j| distance(i, j) < kernel.support()).collect();
             partners.sort_by_key(|&j| place[j]);
-            let want = partners.iter().fold(0.0, |n, &j| n + kernel.w_and_f(distance(i, j)).0 * weight(j));
-            assert_eq!(q.n[i].to_bits(), want.to_bits(), "particle {i} of {n_owned} owned: {} against {want}", q.n[i]);
+            let want =
+                partners.iter().fold(0.0, |n, &j| n + kernel.w_and_f(distance(i, j)).0 * weight(j));
+            assert_eq!(
+                q.n[i].to_bits(),
+                want.to_bits(),
+                "particle {i} of {n_owned} owned: {} against {want}",
+                q.n[i]
+            );
             checked += 1;
         }
         assert!(checked > 100);

@@ -8,12 +8,25 @@ use common::*;
 use std::path::PathBuf;
 
 /// Run `case` with `sets` for `steps` steps on each rank count; return the output folders.
-fn on_ranks(tag: &str, case_file: &str, sets: &[&str], steps: u64, ranks: &[usize]) -> Vec<PathBuf> {
+fn on_ranks(
+    tag: &str,
+    case_file: &str,
+    sets: &[&str],
+    steps: u64,
+    ranks: &[usize],
+) -> Vec<PathBuf> {
     ranks
         .iter()
         .map(|&n| {
             let dir = tmp(&format!("{tag}-{n}"));
-            let mut args = vec!["run".to_string(), case(case_file), "--out".into(), dir.to_str().unwrap().into(), "--max-steps".into(), steps.to_string()];
+            let mut args = vec![
+                "run".to_string(),
+                case(case_file),
+                "--out".into(),
+                dir.to_str().unwrap().into(),
+                "--max-steps".into(),
+                steps.to_string(),
+            ];
             for s in sets {
                 args.extend(["--set".to_string(), s.to_string()]);
             }
@@ -25,8 +38,11 @@ fn on_ranks(tag: &str, case_file: &str, sets: &[&str], steps: u64, ranks: &[usiz
 
 /// Fluid particles whose x crossed `cut` between the first and the last snapshot.
 fn crossings(dir: &std::path::Path, cut: f64) -> usize {
-    let read = |p: PathBuf| -> Vec<f64> { hdf5::File::open(p).unwrap().dataset("position").unwrap().read_raw().unwrap() };
-    let kind: Vec<u8> = hdf5::File::open(last_snapshot(dir)).unwrap().dataset("kind").unwrap().read_raw().unwrap();
+    let read = |p: PathBuf| -> Vec<f64> {
+        hdf5::File::open(p).unwrap().dataset("position").unwrap().read_raw().unwrap()
+    };
+    let kind: Vec<u8> =
+        hdf5::File::open(last_snapshot(dir)).unwrap().dataset("kind").unwrap().read_raw().unwrap();
     let (first, last) = (read(h5_files(dir, "snap_")[0].clone()), read(last_snapshot(dir)));
     (0..kind.len()).filter(|&i| kind[i] == 0 && (first[2 * i] < cut) != (last[2 * i] < cut)).count()
 }
@@ -35,9 +51,25 @@ fn assert_identical(dirs: &[PathBuf], what: &str) {
     let first = last_snapshot(&dirs[0]);
     for d in &dirs[1..] {
         let diff = differing_datasets(&first, &last_snapshot(d));
-        assert!(diff.is_empty(), "{what}: {} and {} differ in {diff:?}", dirs[0].display(), d.display());
+        assert!(
+            diff.is_empty(),
+            "{what}: {} and {} differ in {diff:?}",
+            dirs[0].display(),
+            d.display()
+        );
         let (s0, s) = (summary(&dirs[0]), summary(d));
-        for key in ["steps", "time", "nu_hot", "nu_cold", "u_max", "y_u_max", "v_max", "x_v_max", "history", "energy_budget"] {
+        for key in [
+            "steps",
+            "time",
+            "nu_hot",
+            "nu_cold",
+            "u_max",
+            "y_u_max",
+            "v_max",
+            "x_v_max",
+            "history",
+            "energy_budget",
+        ] {
             assert_eq!(s0[key], s[key], "{what}: {key} differs");
         }
     }
@@ -47,12 +79,22 @@ fn assert_identical(dirs: &[PathBuf], what: &str) {
 /// carries particles across every strip boundary on the way.
 #[test]
 fn the_cavity_is_bitwise_identical_on_one_to_four_ranks() {
-    let dirs = on_ranks("cavity", "cavity_ra1e5_boussinesq.toml", &["resolution.nx=30", "run.steady_window=2000.0"], 2000, &[1, 2, 3, 4]);
+    let dirs = on_ranks(
+        "cavity",
+        "cavity_ra1e5_boussinesq.toml",
+        &["resolution.nx=30", "run.steady_window=2000.0"],
+        2000,
+        &[1, 2, 3, 4],
+    );
     assert_identical(&dirs, "Ra = 1e5 cavity");
     assert!(summary(&dirs[0])["nu_hot"].as_f64().unwrap() > 1.0, "no convection measured");
     for (d, ranks) in dirs.iter().zip(1..) {
-        let residual = summary(d)["energy_budget"]["relative_residual"].as_f64().expect("an energy budget");
-        assert!(residual.abs() < 1e-12, "{ranks} ranks: energy budget off by {residual:e} of the heat through the walls");
+        let residual =
+            summary(d)["energy_budget"]["relative_residual"].as_f64().expect("an energy budget");
+        assert!(
+            residual.abs() < 1e-12,
+            "{ranks} ranks: energy budget off by {residual:e} of the heat through the walls"
+        );
     }
     for cut in [0.25, 1.0 / 3.0, 0.5, 2.0 / 3.0, 0.75] {
         assert!(crossings(&dirs[0], cut) > 10, "too few particles crossed x = {cut}");
@@ -68,10 +110,20 @@ fn other_scenes_and_repeated_runs_are_bitwise_identical() {
     let lid = on_ranks("lid", "lid_driven_re100.toml", &["resolution.nx=30"], 1500, &[1, 3, 4, 3]);
     assert_identical(&lid, "lid-driven cavity");
     assert!(crossings(&lid[0], 0.5) > 10, "too few particles crossed x = 0.5");
-    let te = on_ranks("te", "cavity_ra1e5_thermal_expansion.toml", &["resolution.nx=24", "run.rebalance_steps=50"], 1000, &[1, 2, 4]);
+    let te = on_ranks(
+        "te",
+        "cavity_ra1e5_thermal_expansion.toml",
+        &["resolution.nx=24", "run.rebalance_steps=50"],
+        1000,
+        &[1, 2, 4],
+    );
     assert_identical(&te, "thermal-expansion cavity");
     let four = summary(&te[2]);
-    assert!(four["rebalances"].as_u64().unwrap() > 0, "the strips were never re-cut: {}", four["max_load_imbalance"]);
+    assert!(
+        four["rebalances"].as_u64().unwrap() > 0,
+        "the strips were never re-cut: {}",
+        four["max_load_imbalance"]
+    );
 }
 
 /// The seed cavity (30 x 30, 500 steps, 2 ranks) in every instruction set this CPU has
@@ -83,19 +135,43 @@ fn every_instruction_set_gives_identical_snapshots() {
     let mut sets = Vec::new();
     for isa in ["scalar", "avx2", "avx512"] {
         let dir = tmp(&format!("isa-{isa}"));
-        let out = mpirun_with(2, &[("THERMOSPH_SIMD", isa)], &["run", &case("cavity_ra1e5_boussinesq.toml"), "--out", dir.to_str().unwrap(), "--max-steps", "500", "--set", "resolution.nx=30"]);
+        let out = mpirun_with(
+            2,
+            &[("THERMOSPH_SIMD", isa)],
+            &[
+                "run",
+                &case("cavity_ra1e5_boussinesq.toml"),
+                "--out",
+                dir.to_str().unwrap(),
+                "--max-steps",
+                "500",
+                "--set",
+                "resolution.nx=30",
+            ],
+        );
         let err = String::from_utf8_lossy(&out.stderr);
         if !out.status.success() {
             // The CPU lacks it: then the run must say so, and the test that it compared no more.
-            assert!(err.contains("error: THERMOSPH_SIMD = \"") && err.contains("asks for more than this CPU has") && !err.contains("panicked"), "{isa}: {err}");
-            skipped("every_instruction_set_gives_identical_snapshots", &format!("this CPU lacks {isa} (and every set after it)"));
+            assert!(
+                err.contains("error: THERMOSPH_SIMD = \"")
+                    && err.contains("asks for more than this CPU has")
+                    && !err.contains("panicked"),
+                "{isa}: {err}"
+            );
+            skipped(
+                "every_instruction_set_gives_identical_snapshots",
+                &format!("this CPU lacks {isa} (and every set after it)"),
+            );
             break;
         }
         assert_eq!(summary(&dir)["simd"], isa, "the summary names the set");
         dirs.push(dir);
         sets.push(isa);
     }
-    assert!(dirs.len() >= 2 || cfg!(not(target_arch = "x86_64")), "only {sets:?} ran: this test needs an x86-64 CPU with AVX2");
+    assert!(
+        dirs.len() >= 2 || cfg!(not(target_arch = "x86_64")),
+        "only {sets:?} ran: this test needs an x86-64 CPU with AVX2"
+    );
     assert_identical(&dirs, &format!("instruction sets {sets:?}"));
 }
 
@@ -106,14 +182,35 @@ fn every_instruction_set_gives_identical_snapshots() {
 /// snapshots do.
 #[test]
 fn writing_snapshots_and_checkpoints_does_not_change_a_run() {
-    for (tag, case_file, nx, steps) in [("cavity", "cavity_ra1e5_boussinesq.toml", 30, 300), ("slab", "slab_conduction_jump.toml", 40, 200)] {
+    for (tag, case_file, nx, steps) in [
+        ("cavity", "cavity_ra1e5_boussinesq.toml", 30, 300),
+        ("slab", "slab_conduction_jump.toml", 40, 200),
+    ] {
         let nx = format!("resolution.nx={nx}");
-        let quiet = on_ranks(&format!("write-none-{tag}"), case_file, &[&nx, "run.output_interval=1e30", "run.checkpoint_steps=0"], steps, &[2]);
-        let busy = on_ranks(&format!("write-every-{tag}"), case_file, &[&nx, "run.output_interval=1e-9", "run.checkpoint_steps=7"], steps, &[2]);
+        let quiet = on_ranks(
+            &format!("write-none-{tag}"),
+            case_file,
+            &[&nx, "run.output_interval=1e30", "run.checkpoint_steps=0"],
+            steps,
+            &[2],
+        );
+        let busy = on_ranks(
+            &format!("write-every-{tag}"),
+            case_file,
+            &[&nx, "run.output_interval=1e-9", "run.checkpoint_steps=7"],
+            steps,
+            &[2],
+        );
         let taken = summary(&busy[0])["steps"].as_u64().unwrap();
-        assert!(taken > 100 && h5_files(&busy[0], "snap_").len() as u64 > taken / 2, "{tag}: a snapshot nearly every one of {taken} steps");
+        assert!(
+            taken > 100 && h5_files(&busy[0], "snap_").len() as u64 > taken / 2,
+            "{tag}: a snapshot nearly every one of {taken} steps"
+        );
         assert!(!h5_files(&busy[0], "checkpoint_").is_empty(), "{tag}: checkpoints written");
-        assert_identical(&[quiet[0].clone(), busy[0].clone()], &format!("{tag} with and without writing"));
+        assert_identical(
+            &[quiet[0].clone(), busy[0].clone()],
+            &format!("{tag} with and without writing"),
+        );
     }
 }
 
@@ -122,9 +219,21 @@ fn writing_snapshots_and_checkpoints_does_not_change_a_run() {
 /// 3 ranks.
 #[test]
 fn the_periodic_scenes_are_bitwise_identical_on_one_and_three_ranks() {
-    let poiseuille = on_ranks("poiseuille", "poiseuille.toml", &["resolution.nx=30", "geometry.height=0.2"], 1500, &[1, 3]);
+    let poiseuille = on_ranks(
+        "poiseuille",
+        "poiseuille.toml",
+        &["resolution.nx=30", "geometry.height=0.2"],
+        1500,
+        &[1, 3],
+    );
     assert_identical(&poiseuille, "Poiseuille start-up");
-    let slab = on_ranks("slab", "slab_conduction_jump.toml", &["resolution.nx=30", "geometry.height=0.2"], 1500, &[1, 3]);
+    let slab = on_ranks(
+        "slab",
+        "slab_conduction_jump.toml",
+        &["resolution.nx=30", "geometry.height=0.2"],
+        1500,
+        &[1, 3],
+    );
     assert_identical(&slab, "conductivity-jump slab");
 }
 
@@ -137,7 +246,13 @@ fn fluid_angular_momentum(dir: &std::path::Path, width: f64, height: f64, speed:
     let pos: Vec<f64> = f.dataset("position").unwrap().read_raw().unwrap();
     let vel: Vec<f64> = f.dataset("velocity").unwrap().read_raw().unwrap();
     let fluid: Vec<usize> = (0..kind.len()).filter(|&i| kind[i] == 0).collect();
-    let l: f64 = fluid.iter().map(|&i| (pos[2 * i] - width / 2.0) * vel[2 * i + 1] - (pos[2 * i + 1] - height / 2.0) * vel[2 * i]).sum();
+    let l: f64 = fluid
+        .iter()
+        .map(|&i| {
+            (pos[2 * i] - width / 2.0) * vel[2 * i + 1]
+                - (pos[2 * i + 1] - height / 2.0) * vel[2 * i]
+        })
+        .sum();
     l / fluid.len() as f64 / (width.max(height) * speed)
 }
 
@@ -146,11 +261,16 @@ fn fluid_angular_momentum(dir: &std::path::Path, width: f64, height: f64, speed:
 /// drives it (clockwise), as the Boussinesq cavity's does.
 #[test]
 fn the_modified_eos_cavity_is_bitwise_identical_on_one_and_three_ranks_and_turns_clockwise() {
-    let dirs = on_ranks("meos", "cavity_ra1e5_modified_eos.toml", &["resolution.nx=30"], 3000, &[1, 3]);
+    let dirs =
+        on_ranks("meos", "cavity_ra1e5_modified_eos.toml", &["resolution.nx=30"], 3000, &[1, 3]);
     assert_identical(&dirs, "modified-EOS cavity");
     let s = summary(&dirs[1]);
-    let residual = s["energy_budget"]["relative_residual"].as_f64().expect("the summary has an energy budget");
-    assert!(residual.abs() < 1e-12, "3 ranks: energy budget off by {residual:e} of the heat through the walls");
+    let residual =
+        s["energy_budget"]["relative_residual"].as_f64().expect("the summary has an energy budget");
+    assert!(
+        residual.abs() < 1e-12,
+        "3 ranks: energy budget off by {residual:e} of the heat through the walls"
+    );
     let speed = 1.0; // m/s: sqrt(g beta_eff dT L) in the case's free-fall units
     let turn = fluid_angular_momentum(&dirs[1], 1.0, 1.0, speed);
     println!("modified EOS: angular momentum {turn:.3e}; nu_hot {}", s["nu_hot"]);

@@ -10,7 +10,14 @@ const NX: &str = "resolution.nx=30";
 
 /// `thermosph run` of the Ra = 1e5 cavity at 30 x 30, checkpointing every 200 steps.
 fn cavity_args(out: &Path, steps: u64, restart: Option<&str>, extra: &[&str]) -> Vec<String> {
-    let mut a = vec!["run".into(), case("cavity_ra1e5_boussinesq.toml"), "--out".into(), out.to_str().unwrap().into(), "--max-steps".into(), steps.to_string()];
+    let mut a = vec![
+        "run".into(),
+        case("cavity_ra1e5_boussinesq.toml"),
+        "--out".into(),
+        out.to_str().unwrap().into(),
+        "--max-steps".into(),
+        steps.to_string(),
+    ];
     for s in [NX, "run.checkpoint_steps=200"].iter().chain(extra) {
         a.extend(["--set".to_string(), s.to_string()]);
     }
@@ -36,8 +43,14 @@ fn checkpoint(dir: &Path, step: u64) -> PathBuf {
 fn a_restart_continues_bitwise_on_any_rank_count() {
     let full = tmp("full");
     run_cavity(2, &full, 800, None);
-    let kept: Vec<String> = h5_files(&full, "checkpoint_").iter().map(|p| p.file_name().unwrap().to_string_lossy().into()).collect();
-    assert_eq!(kept, ["checkpoint_0000000400.h5", "checkpoint_0000000600.h5", "checkpoint_0000000800.h5"]);
+    let kept: Vec<String> = h5_files(&full, "checkpoint_")
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into())
+        .collect();
+    assert_eq!(
+        kept,
+        ["checkpoint_0000000400.h5", "checkpoint_0000000600.h5", "checkpoint_0000000800.h5"]
+    );
     // A fresh run to step 200 provides the checkpoint that rotated away.
     let head = tmp("head");
     run_cavity(2, &head, 200, None);
@@ -53,11 +66,30 @@ fn a_restart_continues_bitwise_on_any_rank_count() {
     let idle = tmp("idle");
     run_cavity(2, &idle, 200, Some(checkpoint(&head, 200).to_str().unwrap()));
     let wall = |d: &Path| summary(d)["wall_seconds"].as_f64().unwrap();
-    let state: hdf5::types::VarLenUnicode = hdf5::File::open(checkpoint(&head, 200)).unwrap().attr("state").unwrap().read_scalar().unwrap();
-    let carried = serde_json::from_str::<serde_json::Value>(state.as_str()).unwrap()["wall_seconds"].as_f64().unwrap();
-    assert!(carried > 0.0 && carried <= wall(&head), "checkpoint wall {carried} s, first part {} s", wall(&head));
-    assert!(wall(&idle) >= carried, "restarted wall {} s does not include the checkpoint's {carried} s", wall(&idle));
-    assert!(differing_datasets(&checkpoint(&full, 400), &checkpoint(&second, 400)).is_empty(), "restart at 200 on 3 ranks differs at 400");
+    let state: hdf5::types::VarLenUnicode = hdf5::File::open(checkpoint(&head, 200))
+        .unwrap()
+        .attr("state")
+        .unwrap()
+        .read_scalar()
+        .unwrap();
+    let carried = serde_json::from_str::<serde_json::Value>(state.as_str()).unwrap()
+        ["wall_seconds"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        carried > 0.0 && carried <= wall(&head),
+        "checkpoint wall {carried} s, first part {} s",
+        wall(&head)
+    );
+    assert!(
+        wall(&idle) >= carried,
+        "restarted wall {} s does not include the checkpoint's {carried} s",
+        wall(&idle)
+    );
+    assert!(
+        differing_datasets(&checkpoint(&full, 400), &checkpoint(&second, 400)).is_empty(),
+        "restart at 200 on 3 ranks differs at 400"
+    );
 
     let third = tmp("third");
     run_cavity(4, &third, 800, Some(checkpoint(&second, 400).to_str().unwrap()));
@@ -66,7 +98,10 @@ fn a_restart_continues_bitwise_on_any_rank_count() {
 
     let single = tmp("single");
     run_cavity(1, &single, 800, Some(checkpoint(&head, 200).to_str().unwrap()));
-    assert!(differing_datasets(&last_snapshot(&full), &last_snapshot(&single)).is_empty(), "restart on 1 rank differs");
+    assert!(
+        differing_datasets(&last_snapshot(&full), &last_snapshot(&single)).is_empty(),
+        "restart on 1 rank differs"
+    );
     for key in ["steps", "time", "history", "energy_budget"] {
         assert_eq!(summary(&full)[key], summary(&single)[key], "{key}");
     }
@@ -108,7 +143,10 @@ fn bad_restart_files_are_rejected_and_latest_skips_them() {
         overwrite(&spoiled, "temperature", last, 0.123);
         for ranks in [1, 2] {
             let e = restart_error(ranks, &dir, spoiled.to_str().unwrap(), &[]);
-            assert!(e.contains("checksum") && e.contains("corrupted"), "{ranks} ranks, last {last}: {e}");
+            assert!(
+                e.contains("checksum") && e.contains("corrupted"),
+                "{ranks} ranks, last {last}: {e}"
+            );
         }
         std::fs::remove_file(&spoiled).unwrap();
     }
@@ -155,7 +193,10 @@ const OFTEN: &str = "run.output_interval=50.0";
 
 /// Send `signal` to the mpirun of the run writing into `dir` (not to the timeout wrapper).
 fn signal_mpirun(signal: &str, dir: &Path) {
-    let status = std::process::Command::new("pkill").args([signal, "-f", &format!("^mpirun.*{}", dir.display())]).status().unwrap();
+    let status = std::process::Command::new("pkill")
+        .args([signal, "-f", &format!("^mpirun.*{}", dir.display())])
+        .status()
+        .unwrap();
     assert!(status.success(), "no mpirun to signal");
 }
 
@@ -205,21 +246,27 @@ fn a_stop_request_writes_a_checkpoint_that_continues_the_run() {
 #[test]
 fn a_signal_to_the_ranks_ends_the_run_cleanly_with_a_checkpoint() {
     let sets = ["run.checkpoint_steps=0", OFTEN];
-    for (signal, name, ranks) in [("-INT", "SIGINT", 2), ("-TERM", "SIGTERM", 1), ("-INT", "SIGINT", 1)] {
+    for (signal, name, ranks) in
+        [("-INT", "SIGINT", 2), ("-TERM", "SIGTERM", 1), ("-INT", "SIGINT", 1)]
+    {
         let dir = tmp(&format!("signal-{ranks}"));
         let a = cavity_args(&dir, 100_000, None, &sets);
         let a: Vec<&str> = a.iter().map(String::as_str).collect();
         let child = if ranks == 1 { spawn(&a) } else { mpirun_spawn(ranks, &a) };
         wait_for_step(&dir, 50);
         let pattern = format!("^{BIN} run.*{}", dir.display());
-        let status = std::process::Command::new("pkill").args([signal, "-f", &pattern]).status().unwrap();
+        let status =
+            std::process::Command::new("pkill").args([signal, "-f", &pattern]).status().unwrap();
         assert!(status.success(), "no rank to signal");
         let out = child.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(0), "{name} to {ranks} rank(s): {err}");
         let s = summary(&dir);
         assert_eq!(s["stopped_by"], name, "{err}");
-        assert!(checkpoint(&dir, s["steps"].as_u64().unwrap()).exists(), "{name}: no checkpoint at the last step");
+        assert!(
+            checkpoint(&dir, s["steps"].as_u64().unwrap()).exists(),
+            "{name}: no checkpoint at the last step"
+        );
     }
 }
 
@@ -235,7 +282,9 @@ fn a_killed_run_leaves_every_snapshot_readable_and_continues() {
     signal_mpirun("-KILL", &dir);
     child.wait().unwrap();
     // Ranks orphaned by the killed mpirun go too.
-    let _ = std::process::Command::new("pkill").args(["-KILL", "-f", &format!("thermosph run.*{}", dir.display())]).status();
+    let _ = std::process::Command::new("pkill")
+        .args(["-KILL", "-f", &format!("thermosph run.*{}", dir.display())])
+        .status();
     std::thread::sleep(std::time::Duration::from_millis(500));
     let snaps = h5_files(&dir, "snap_");
     assert!(snaps.len() > 100, "{} snapshots", snaps.len());
@@ -248,12 +297,18 @@ fn a_killed_run_leaves_every_snapshot_readable_and_continues() {
         assert_eq!(f.member_names().unwrap(), names, "{}", s.display());
         for name in &names {
             let ds = f.dataset(name).unwrap();
-            let v: Vec<f64> = ds.read_raw().unwrap_or_else(|e| panic!("{}: {name}: {e}", s.display()));
+            let v: Vec<f64> =
+                ds.read_raw().unwrap_or_else(|e| panic!("{}: {name}: {e}", s.display()));
             assert_eq!(v.len(), ds.shape().iter().product::<usize>(), "{}: {name}", s.display());
             assert!(v.iter().all(|x| x.is_finite()), "{}: {name}", s.display());
         }
     }
-    let newest: u64 = hdf5::File::open(snaps.last().unwrap()).unwrap().attr("step").unwrap().read_scalar().unwrap();
+    let newest: u64 = hdf5::File::open(snaps.last().unwrap())
+        .unwrap()
+        .attr("step")
+        .unwrap()
+        .read_scalar()
+        .unwrap();
     let a = cavity_args(&dir, newest + 20, Some("latest"), &sets);
     let msg = mpirun_ok(2, &a.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(msg.contains(&format!("at step {newest}")), "{msg}");
@@ -265,7 +320,9 @@ fn wait_for_step(dir: &Path, step: u64) {
     let t0 = std::time::Instant::now();
     while t0.elapsed().as_secs() < 120 {
         let newest = if dir.exists() { h5_files(dir, "snap_").pop() } else { None };
-        let reached = newest.and_then(|p| hdf5::File::open(p).ok()).and_then(|f| f.attr("step").ok()?.read_scalar::<u64>().ok());
+        let reached = newest
+            .and_then(|p| hdf5::File::open(p).ok())
+            .and_then(|f| f.attr("step").ok()?.read_scalar::<u64>().ok());
         if reached.is_some_and(|s| s >= step) {
             return;
         }

@@ -8,7 +8,8 @@ use thermosph::setup::{initial_particles, initial_particles_where};
 use thermosph::solver::Solver;
 
 fn shipped(name: &str) -> Params {
-    let text = std::fs::read_to_string(format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let text =
+        std::fs::read_to_string(format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let c = case::parse(&text, &[]).expect("case parses");
     params::derive(&c, &text, &[]).expect("case is valid")
 }
@@ -46,12 +47,36 @@ fn an_isothermal_scene_has_no_energy_stage_or_temperature() {
 /// The hydrostatic tank has gravity and pressure only; the cavities have the full pipeline.
 #[test]
 fn the_tank_has_gravity_and_pressure_only_and_the_cavity_everything() {
-    let tank = Solver::new(shipped("hydrostatic_tank.toml"), initial_particles(&shipped("hydrostatic_tank.toml")), SerialDomain).unwrap();
-    assert_eq!(tank.pipeline.names(), ["number_density", "equation_of_state", "adami2012_walls", "pressure_force", "artificial_viscosity", "gravity"]);
+    let tank = Solver::new(
+        shipped("hydrostatic_tank.toml"),
+        initial_particles(&shipped("hydrostatic_tank.toml")),
+        SerialDomain,
+    )
+    .unwrap();
+    assert_eq!(
+        tank.pipeline.names(),
+        [
+            "number_density",
+            "equation_of_state",
+            "adami2012_walls",
+            "pressure_force",
+            "artificial_viscosity",
+            "gravity"
+        ]
+    );
     let prm = shipped("cavity_ra1e5_boussinesq.toml");
     let cavity = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
     let names = cavity.pipeline.names();
-    for stage in ["number_density", "equation_of_state", "adami2012_walls", "particle_shifting", "pressure_force", "viscous_force", "boussinesq_buoyancy", "heat_conduction"] {
+    for stage in [
+        "number_density",
+        "equation_of_state",
+        "adami2012_walls",
+        "particle_shifting",
+        "pressure_force",
+        "viscous_force",
+        "boussinesq_buoyancy",
+        "heat_conduction",
+    ] {
         assert!(names.contains(&stage), "{stage} missing from {names:?}");
     }
 }
@@ -111,15 +136,22 @@ fn the_guards_name_each_cause_wherever_it_is() {
         ("non-finite velocity", |p, k, _, _| p.vel.as_mut().unwrap()[k].x = f64::NAN),
         ("non-finite acceleration", |p, k, _, _| p.acc.as_mut().unwrap()[k].y = f64::INFINITY),
         ("non-finite temperature", |p, k, _, _| p.temp.as_mut().unwrap()[k] = f64::NAN),
-        ("non-finite heating rate", |p, k, _, _| p.energy_rate.as_mut().unwrap()[k] = f64::NEG_INFINITY),
+        ("non-finite heating rate", |p, k, _, _| {
+            p.energy_rate.as_mut().unwrap()[k] = f64::NEG_INFINITY
+        }),
         ("number density 3.0000 n0", |p, k, _, n0| p.n[k] = 3.0 * n0),
         ("number density 0.4000 n0", |p, k, _, n0| p.n[k] = 0.4 * n0),
     ];
     for (cause, spoil) in spoils {
         let mut p = clean.clone();
         spoil(&mut p, k, dx, n0);
-        let msg = escaped(&p, &prm).or_else(|| unphysical(&p, &prm)).unwrap_or_else(|| panic!("{cause}: no guard tripped"));
-        assert!(msg.contains(cause) && msg.contains(&format!("particle {} ", p.gid[k])), "{cause}: {msg}");
+        let msg = escaped(&p, &prm)
+            .or_else(|| unphysical(&p, &prm))
+            .unwrap_or_else(|| panic!("{cause}: no guard tripped"));
+        assert!(
+            msg.contains(cause) && msg.contains(&format!("particle {} ", p.gid[k])),
+            "{cause}: {msg}"
+        );
     }
 }
 
@@ -137,12 +169,21 @@ fn the_particles_made_strip_by_strip_are_those_of_the_whole_case() {
             (0..p.len()).for_each(|i| p.pack(i, &fields, &mut w));
             w.into_iter().map(f64::to_bits).collect::<Vec<u64>>()
         };
-        let cuts = [f64::NEG_INFINITY, 0.3 * prm.width, 0.3 * prm.width + prm.dx, 0.8 * prm.width, f64::INFINITY];
+        let cuts = [
+            f64::NEG_INFINITY,
+            0.3 * prm.width,
+            0.3 * prm.width + prm.dx,
+            0.8 * prm.width,
+            f64::INFINITY,
+        ];
         let mut joined = Vec::new();
         for s in cuts.windows(2) {
             let strip = initial_particles_where(&prm, |r| r.x >= s[0] && r.x < s[1]);
             assert!(strip.len() > 0 && strip.n_owned == strip.len(), "{name}: strip {s:?}");
-            assert!(strip.pos.iter().all(|r| r.x >= s[0] && r.x < s[1]), "{name}: a particle outside strip {s:?}");
+            assert!(
+                strip.pos.iter().all(|r| r.x >= s[0] && r.x < s[1]),
+                "{name}: a particle outside strip {s:?}"
+            );
             joined.extend(words(&strip));
         }
         // Every particle once, with the data of the whole set's particle of its id (a record's

@@ -4,23 +4,29 @@
 use thermosph::case;
 use thermosph::domain::SerialDomain;
 use thermosph::kernel::{Kernel, WendlandC2};
-use thermosph::params::{self, Params};
 use thermosph::math::Vector;
+use thermosph::params::{self, Params};
 use thermosph::particles::{Particles, FLUID};
 use thermosph::setup::initial_particles;
 use thermosph::solver::Solver;
 
 /// A shipped case from `cases/` with `--set` style overrides.
 fn shipped(name: &str, overrides: &[String]) -> Params {
-    let text = std::fs::read_to_string(format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let text =
+        std::fs::read_to_string(format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let c = case::parse(&text, overrides).expect("case parses");
-    let keys: Vec<String> = overrides.iter().map(|o| o.split('=').next().unwrap().to_string()).collect();
+    let keys: Vec<String> =
+        overrides.iter().map(|o| o.split('=').next().unwrap().to_string()).collect();
     params::derive(&c, &text, &keys).expect("case is valid")
 }
 
 /// Run the scene from its initial state, landing exactly on each of `times`, and return there
 /// the root mean square of `error(particles, i, time)` over the fluid particles.
-fn rms_errors(prm: &Params, times: &[f64], error: impl Fn(&Particles, usize, f64) -> f64) -> Vec<f64> {
+fn rms_errors(
+    prm: &Params,
+    times: &[f64],
+    error: impl Fn(&Particles, usize, f64) -> f64,
+) -> Vec<f64> {
     let mut s = Solver::new(prm.clone(), initial_particles(prm), SerialDomain).unwrap();
     times
         .iter()
@@ -57,7 +63,10 @@ struct CompositeSlab {
 impl CompositeSlab {
     fn new(k1: f64, k2: f64, a: f64, lambda_max: f64) -> Self {
         let (s1, s2) = (k1.sqrt(), k2.sqrt());
-        let f = |l: f64| s1 * (l * a / s1).cos() * (l * (1.0 - a) / s2).sin() + s2 * (l * a / s1).sin() * (l * (1.0 - a) / s2).cos();
+        let f = |l: f64| {
+            s1 * (l * a / s1).cos() * (l * (1.0 - a) / s2).sin()
+                + s2 * (l * a / s1).sin() * (l * (1.0 - a) / s2).cos()
+        };
         let mut slab = Self { k1, k2, a, modes: Vec::new() };
         let step = 1e-3;
         let mut l = step;
@@ -66,12 +75,20 @@ impl CompositeSlab {
                 let (mut lo, mut hi) = (l, l + step);
                 for _ in 0..60 {
                     let mid = 0.5 * (lo + hi);
-                    if f(lo) * f(mid) <= 0.0 { hi = mid } else { lo = mid }
+                    if f(lo) * f(mid) <= 0.0 {
+                        hi = mid
+                    } else {
+                        lo = mid
+                    }
                 }
                 let lam = 0.5 * (lo + hi);
                 // C from continuity of T, or of the flux where sin(lambda (1-a)/sqrt(k2)) ~ 0.
                 let (sa, sb) = ((lam * a / s1).sin(), (lam * (1.0 - a) / s2).sin());
-                let c = if sb.abs() > 0.1 { sa / sb } else { -s1 * (lam * a / s1).cos() / (s2 * (lam * (1.0 - a) / s2).cos()) };
+                let c = if sb.abs() > 0.1 {
+                    sa / sb
+                } else {
+                    -s1 * (lam * a / s1).cos() / (s2 * (lam * (1.0 - a) / s2).cos())
+                };
                 slab.modes.push((lam, c, 0.0));
             }
             l += step;
@@ -92,14 +109,27 @@ impl CompositeSlab {
         slab
     }
     fn mode(&self, lam: f64, c: f64, x: f64) -> f64 {
-        if x < self.a { (lam * x / self.k1.sqrt()).sin() } else { c * (lam * (1.0 - x) / self.k2.sqrt()).sin() }
+        if x < self.a {
+            (lam * x / self.k1.sqrt()).sin()
+        } else {
+            c * (lam * (1.0 - x) / self.k2.sqrt()).sin()
+        }
     }
     fn steady(&self, x: f64) -> f64 {
         let q = 1.0 / (self.a / self.k1 + (1.0 - self.a) / self.k2);
-        if x < self.a { 1.0 - q * x / self.k1 } else { q * (1.0 - x) / self.k2 }
+        if x < self.a {
+            1.0 - q * x / self.k1
+        } else {
+            q * (1.0 - x) / self.k2
+        }
     }
     fn at(&self, x: f64, t: f64) -> f64 {
-        self.steady(x) + self.modes.iter().map(|&(l, c, b)| b * self.mode(l, c, x) * (-l * l * t).exp()).sum::<f64>()
+        self.steady(x)
+            + self
+                .modes
+                .iter()
+                .map(|&(l, c, b)| b * self.mode(l, c, x) * (-l * l * t).exp())
+                .sum::<f64>()
     }
 }
 
@@ -131,8 +161,13 @@ struct Expect {
 fn record(scene: &str, time: Option<f64>, nx: &[usize], errors: &[f64]) {
     use std::io::Write;
     if let Some(path) = std::env::var_os("THERMOSPH_RECORD") {
-        let line = serde_json::json!({ "scene": scene, "time": time, "nx": nx, "rms_error": errors });
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).expect("the record is writable");
+        let line =
+            serde_json::json!({ "scene": scene, "time": time, "nx": nx, "rms_error": errors });
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .expect("the record is writable");
         writeln!(f, "{line}").expect("the record is writable");
     }
 }
@@ -143,7 +178,12 @@ fn assert_converges(what: &str, errors: &[f64], expect: &Expect) {
     let o = orders(errors);
     println!("{what}, t = {}: RMS errors {errors:?} at nx = 20, 40, 80; orders {o:?}", expect.time);
     record(what, Some(expect.time), &[20, 40, 80], errors);
-    assert!(errors[2] < expect.max_error, "{what}: RMS error {} at nx = 80, t = {}", errors[2], expect.time);
+    assert!(
+        errors[2] < expect.max_error,
+        "{what}: RMS error {} at nx = 80, t = {}",
+        errors[2],
+        expect.time
+    );
     for (k, (&order, &min)) in o.iter().zip(&expect.min_orders).enumerate() {
         let (coarse, fine) = (20 << k, 40 << k);
         assert!(order > min, "{what}: observed order {order:.3} from nx = {coarse} to {fine} at t = {} (at least {min})", expect.time);
@@ -161,7 +201,8 @@ fn slab_converges(what: &str, k2: f64, lateral: &[&str], expect: &[Expect]) {
         assert!((fine.at(x, 0.02) - exact.at(x, 0.02)).abs() < 1e-12, "truncation at x = {x}");
     }
     let times: Vec<f64> = expect.iter().map(|e| e.time).collect();
-    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| slab_errors(nx, &exact, &times, lateral)).collect();
+    let errors: Vec<Vec<f64>> =
+        [20, 40, 80].iter().map(|&nx| slab_errors(nx, &exact, &times, lateral)).collect();
     for (k, e) in expect.iter().enumerate() {
         let at: Vec<f64> = errors.iter().map(|v| v[k]).collect();
         assert_converges(&format!("slab, {what}"), &at, e);
@@ -169,8 +210,10 @@ fn slab_converges(what: &str, k2: f64, lateral: &[&str], expect: &[Expect]) {
 }
 
 /// Second order at every doubling, early (t = 0.02) and late (t = 0.2).
-const SECOND_ORDER: [Expect; 2] =
-    [Expect { time: 0.02, max_error: 5e-5, min_orders: [1.9, 1.9] }, Expect { time: 0.2, max_error: 1e-5, min_orders: [1.9, 1.9] }];
+const SECOND_ORDER: [Expect; 2] = [
+    Expect { time: 0.02, max_error: 5e-5, min_orders: [1.9, 1.9] },
+    Expect { time: 0.2, max_error: 1e-5, min_orders: [1.9, 1.9] },
+];
 
 #[test]
 fn transient_conduction_in_one_material_converges_at_second_order() {
@@ -181,7 +224,12 @@ fn transient_conduction_in_one_material_converges_at_second_order() {
 /// the zero-flux condition is exact, so it converges like the periodic slab.
 #[test]
 fn transient_conduction_between_mirrored_adiabatic_walls_converges_at_second_order() {
-    let lateral = ["geometry.periodic_y=false", "walls.bottom={}", "walls.top={}", "thermal.adiabatic_walls=\"mirror\""];
+    let lateral = [
+        "geometry.periodic_y=false",
+        "walls.bottom={}",
+        "walls.top={}",
+        "thermal.adiabatic_walls=\"mirror\"",
+    ];
     slab_converges("one material, between mirrored adiabatic walls", 1.0, &lateral, &SECOND_ORDER);
 }
 
@@ -195,7 +243,10 @@ fn transient_conduction_between_mirrored_adiabatic_walls_converges_at_second_ord
 #[test]
 fn transient_conduction_across_a_conductivity_jump_converges_to_the_series_solution() {
     // By t = 0.2 the heat has crossed into the poor conductor over several spacings.
-    let expect = [Expect { time: 0.2, max_error: 1e-3, min_orders: [1.9, 2.2] }, Expect { time: 1.0, max_error: 6e-4, min_orders: [2.2, 0.1] }];
+    let expect = [
+        Expect { time: 0.2, max_error: 1e-3, min_orders: [1.9, 2.2] },
+        Expect { time: 1.0, max_error: 6e-4, min_orders: [2.2, 0.1] },
+    ];
     slab_converges("conductivity 1:100", 0.01, &[], &expect);
 }
 
@@ -204,16 +255,30 @@ fn transient_conduction_across_a_conductivity_jump_converges_to_the_series_solut
 ///   + sum_{n odd} 4 g/(nu n^3 pi^3) sin(n pi x) exp(-n^2 pi^2 nu t).
 /// Returns the RMS error of v over the fluid at each time, in units of the steady maximum.
 fn poiseuille_errors(nx: usize, h_factor: f64, rows: usize, times: &[f64]) -> Vec<f64> {
-    let sets = [format!("resolution.nx={nx}"), format!("resolution.h_factor={h_factor}"), format!("geometry.height={}", rows as f64 / nx as f64)];
+    let sets = [
+        format!("resolution.nx={nx}"),
+        format!("resolution.h_factor={h_factor}"),
+        format!("geometry.height={}", rows as f64 / nx as f64),
+    ];
     let prm = shipped("poiseuille.toml", &sets);
     let (g, nu) = (prm.gravity, prm.nu);
     let exact = |x: f64, t: f64| -> f64 {
         let pi = std::f64::consts::PI;
-        let series: f64 = (0..200).map(|k| (2 * k + 1) as f64).map(|n| 4.0 * g / (nu * (n * pi).powi(3)) * (n * pi * x).sin() * (-(n * pi).powi(2) * nu * t).exp()).sum();
+        let series: f64 = (0..200)
+            .map(|k| (2 * k + 1) as f64)
+            .map(|n| {
+                4.0 * g / (nu * (n * pi).powi(3))
+                    * (n * pi * x).sin()
+                    * (-(n * pi).powi(2) * nu * t).exp()
+            })
+            .sum();
         -g / (2.0 * nu) * x * (1.0 - x) + series
     };
     let v_max = g / (8.0 * nu);
-    let err = |p: &Particles, i: usize, time: f64| (p.vel.as_ref().expect("velocity")[i] - Vector::new(0.0, exact(p.pos[i].x, time))).norm() / v_max;
+    let err = |p: &Particles, i: usize, time: f64| {
+        (p.vel.as_ref().expect("velocity")[i] - Vector::new(0.0, exact(p.pos[i].x, time))).norm()
+            / v_max
+    };
     rms_errors(&prm, times, err)
 }
 
@@ -225,9 +290,13 @@ fn poiseuille_errors(nx: usize, h_factor: f64, rows: usize, times: &[f64]) -> Ve
 /// holds the stalled doubling to a positive order and the error to its bound.
 #[test]
 fn poiseuille_start_up_converges_to_the_series_solution() {
-    let expect = [Expect { time: 0.5, max_error: 2e-4, min_orders: [1.9, 1.2] }, Expect { time: 3.0, max_error: 6e-4, min_orders: [1.6, 0.5] }];
+    let expect = [
+        Expect { time: 0.5, max_error: 2e-4, min_orders: [1.9, 1.2] },
+        Expect { time: 3.0, max_error: 6e-4, min_orders: [1.6, 0.5] },
+    ];
     let times: Vec<f64> = expect.iter().map(|e| e.time).collect();
-    let errors: Vec<Vec<f64>> = [20, 40, 80].iter().map(|&nx| poiseuille_errors(nx, 1.3, 6, &times)).collect();
+    let errors: Vec<Vec<f64>> =
+        [20, 40, 80].iter().map(|&nx| poiseuille_errors(nx, 1.3, 6, &times)).collect();
     for (k, e) in expect.iter().enumerate() {
         let at: Vec<f64> = errors.iter().map(|v| v[k]).collect();
         assert_converges("Poiseuille, h = 1.3 dx", &at, e);
@@ -238,11 +307,15 @@ fn poiseuille_start_up_converges_to_the_series_solution() {
 /// stalls at h = 1.3 dx converges faster than second order by t = 3 (7.9e-4 -> 1.2e-4).
 #[test]
 fn poiseuille_at_a_wider_kernel_converges_where_the_narrow_one_stalls() {
-    let e: Vec<f64> = [40, 80].iter().map(|&nx| poiseuille_errors(nx, 1.6, 10, &[3.0])[0]).collect();
+    let e: Vec<f64> =
+        [40, 80].iter().map(|&nx| poiseuille_errors(nx, 1.6, 10, &[3.0])[0]).collect();
     let order = (e[0] / e[1]).log2();
     println!("Poiseuille, h = 1.6 dx, t = 3: RMS errors {e:?} at nx = 40, 80; order {order:.3}");
     record("Poiseuille, h = 1.6 dx", Some(3.0), &[40, 80], &e);
-    assert!(e[1] < 1.5e-4 && order > 2.3, "Poiseuille at h = 1.6 dx: errors {e:?}, order {order:.3} from nx = 40 to 80");
+    assert!(
+        e[1] < 1.5e-4 && order > 2.3,
+        "Poiseuille at h = 1.6 dx: errors {e:?}, order {order:.3} from nx = 40 to 80"
+    );
 }
 
 /// The lid-driven cavity at Re = 100 run to steady state (or its end time), then the
@@ -285,8 +358,18 @@ fn lid_driven_errors(nx: usize) -> (f64, f64) {
 fn lid_driven_cavity_converges_to_ghia() {
     let e: Vec<(f64, f64)> = [20, 40].iter().map(|&nx| lid_driven_errors(nx)).collect();
     println!("lid-driven Re = 100: RMS (u, v) errors {e:?} at nx = 20, 40");
-    record("lid-driven cavity Re = 100, u on x = 1/2, against Ghia et al. (1982)", None, &[20, 40], &[e[0].0, e[1].0]);
-    record("lid-driven cavity Re = 100, v on y = 1/2, against Ghia et al. (1982)", None, &[20, 40], &[e[0].1, e[1].1]);
+    record(
+        "lid-driven cavity Re = 100, u on x = 1/2, against Ghia et al. (1982)",
+        None,
+        &[20, 40],
+        &[e[0].0, e[1].0],
+    );
+    record(
+        "lid-driven cavity Re = 100, v on y = 1/2, against Ghia et al. (1982)",
+        None,
+        &[20, 40],
+        &[e[0].1, e[1].1],
+    );
     for (k, name) in [(0, "u"), (1, "v")] {
         let pick = |p: &(f64, f64)| if k == 0 { p.0 } else { p.1 };
         let order = (pick(&e[0]) / pick(&e[1])).log2();

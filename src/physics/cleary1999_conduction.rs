@@ -55,7 +55,15 @@ impl Conduction {
     /// lattice Laplacian scale `scale`, smoothing length `h` and support (m); `mirror` selects
     /// mirror pairs instead of wall particles at adiabatic walls.
     #[allow(clippy::too_many_arguments)]
-    pub fn new(mass: f64, k: f64, scale: f64, h: f64, support: f64, walls: &[WallGroup], mirror: bool) -> Self {
+    pub fn new(
+        mass: f64,
+        k: f64,
+        scale: f64,
+        h: f64,
+        support: f64,
+        walls: &[WallGroup],
+        mirror: bool,
+    ) -> Self {
         let partner = std::iter::once(Partner::Inside)
             .chain(walls.iter().enumerate().map(|(g, w)| match w.temperature {
                 Some(_) => Partner::Isothermal(g),
@@ -63,7 +71,11 @@ impl Conduction {
                 None => Partner::Inside,
             }))
             .collect();
-        let mirrors: Vec<WallGroup> = if mirror { walls.iter().filter(|w| w.temperature.is_none()).cloned().collect() } else { Vec::new() };
+        let mirrors: Vec<WallGroup> = if mirror {
+            walls.iter().filter(|w| w.temperature.is_none()).cloned().collect()
+        } else {
+            Vec::new()
+        };
         // One bit each in `mirrors_near`; a box has four walls.
         debug_assert!(mirrors.len() <= 8, "at most 8 mirrored walls");
         Self { mass, k_ij: 2.0 * scale * k, scale, e2: eta2(h), support, partner, mirrors }
@@ -100,7 +112,20 @@ impl Conduction {
     /// k_ij, T_i - T_j = `t_ij`, the pair's `laplacian_factor` and 1/(n_i n_j) = `inv_nn`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub fn add_pair(&self, kernel_f: &dyn Fn(f64) -> f64, q: &mut f64, wall_heat: &mut [ExactSum], kind_j: Kind, mask_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, lap: f64, inv_nn: f64) {
+    pub fn add_pair(
+        &self,
+        kernel_f: &dyn Fn(f64) -> f64,
+        q: &mut f64,
+        wall_heat: &mut [ExactSum],
+        kind_j: Kind,
+        mask_i: u8,
+        x_i: &Vector,
+        x_j: &Vector,
+        k_ij: f64,
+        t_ij: f64,
+        lap: f64,
+        inv_nn: f64,
+    ) {
         let partner = self.partner[kind_j as usize];
         if partner == Partner::Mirrored {
             return;
@@ -109,7 +134,9 @@ impl Conduction {
         *q += term;
         match partner {
             Partner::Isothermal(g) => wall_heat[g].add(term),
-            _ if mask_i != 0 && kind_j == FLUID => self.add_mirror_pairs(kernel_f, q, mask_i, x_i, x_j, k_ij, t_ij, inv_nn),
+            _ if mask_i != 0 && kind_j == FLUID => {
+                self.add_mirror_pairs(kernel_f, q, mask_i, x_i, x_j, k_ij, t_ij, inv_nn)
+            }
             _ => {}
         }
     }
@@ -118,7 +145,11 @@ impl Conduction {
     /// g-th of `mirrors`, of which there are at most 8): once per particle, so that a pair far
     /// from them costs one test.
     pub fn mirrors_near(&self, x: &Vector) -> u8 {
-        self.mirrors.iter().enumerate().filter(|(_, w)| w.distance(x) < self.support).fold(0, |m, (g, _)| m | 1 << g)
+        self.mirrors
+            .iter()
+            .enumerate()
+            .filter(|(_, w)| w.distance(x) < self.support)
+            .fold(0, |m, (g, _)| m | 1 << g)
     }
 
     /// The mirror part of fluid pair (i, j) in m dU_i/dt: j through its image across each
@@ -127,7 +158,17 @@ impl Conduction {
     /// added to `q` wall by wall.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn add_mirror_pairs(&self, kernel_f: &dyn Fn(f64) -> f64, q: &mut f64, near_i: u8, x_i: &Vector, x_j: &Vector, k_ij: f64, t_ij: f64, inv_nn: f64) {
+    fn add_mirror_pairs(
+        &self,
+        kernel_f: &dyn Fn(f64) -> f64,
+        q: &mut f64,
+        near_i: u8,
+        x_i: &Vector,
+        x_j: &Vector,
+        k_ij: f64,
+        t_ij: f64,
+        inv_nn: f64,
+    ) {
         for (g, wall) in self.mirrors.iter().enumerate() {
             if near_i & 1 << g == 0 {
                 continue;

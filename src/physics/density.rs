@@ -21,7 +21,12 @@ pub struct DensityScratch {
 
 /// Number density of every owned fluid particle from all its neighbours (fluid and wall), each
 /// pair visited once and added to both particles, self term first in a particle's own row.
-pub fn summation_number_density(p: &mut Particles, nb: &Neighbours, prm: &Params, scratch: &mut DensityScratch) {
+pub fn summation_number_density(
+    p: &mut Particles,
+    nb: &Neighbours,
+    prm: &Params,
+    scratch: &mut DensityScratch,
+) {
     // Each wall particle's weight once, not once per pair.
     scratch.weights.clear();
     scratch.weights.extend((0..p.len()).map(|j| match p.kind[j] {

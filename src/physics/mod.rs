@@ -59,8 +59,12 @@ impl EquationOfState {
     pub fn pressure(&self, rho: f64, t: f64) -> f64 {
         match *self {
             Self::Linear { rho0, c0, pb } => c0 * c0 * (rho - rho0) + pb,
-            Self::Modified { rho0, c0, pb, beta, t0 } => c0 * c0 * (rho - rho0) * (1.0 + beta * (t - t0)) + pb,
-            Self::ThermalExpansion { rho0, c0, pb, beta, t0 } => c0 * c0 * (rho - rho0 * (1.0 - beta * (t - t0))) + pb,
+            Self::Modified { rho0, c0, pb, beta, t0 } => {
+                c0 * c0 * (rho - rho0) * (1.0 + beta * (t - t0)) + pb
+            }
+            Self::ThermalExpansion { rho0, c0, pb, beta, t0 } => {
+                c0 * c0 * (rho - rho0 * (1.0 - beta * (t - t0))) + pb
+            }
         }
     }
 
@@ -69,15 +73,21 @@ impl EquationOfState {
     pub fn density(&self, p: f64, t: f64) -> f64 {
         match *self {
             Self::Linear { rho0, c0, pb } => rho0 + (p - pb) / (c0 * c0),
-            Self::Modified { rho0, c0, pb, beta, t0 } => rho0 + (p - pb) / (c0 * c0 * (1.0 + beta * (t - t0))),
-            Self::ThermalExpansion { rho0, c0, pb, beta, t0 } => rho0 * (1.0 - beta * (t - t0)) + (p - pb) / (c0 * c0),
+            Self::Modified { rho0, c0, pb, beta, t0 } => {
+                rho0 + (p - pb) / (c0 * c0 * (1.0 + beta * (t - t0)))
+            }
+            Self::ThermalExpansion { rho0, c0, pb, beta, t0 } => {
+                rho0 * (1.0 - beta * (t - t0)) + (p - pb) / (c0 * c0)
+            }
         }
     }
 
     /// Sound speed (m/s).
     pub fn c0(&self) -> f64 {
         match *self {
-            Self::Linear { c0, .. } | Self::Modified { c0, .. } | Self::ThermalExpansion { c0, .. } => c0,
+            Self::Linear { c0, .. }
+            | Self::Modified { c0, .. }
+            | Self::ThermalExpansion { c0, .. } => c0,
         }
     }
 }
@@ -183,13 +193,17 @@ mod tests {
         for y in [0.0, 0.3, 0.9] {
             let e = 1e-5;
             let dpdy = (s.pressure(y + e) - s.pressure(y - e)) / (2.0 * e);
-            assert!((dpdy + s.density(y) * s.g).abs() < 1e-6 * s.density(y) * s.g, "dp/dy {dpdy} at y = {y}");
+            assert!(
+                (dpdy + s.density(y) * s.g).abs() < 1e-6 * s.density(y) * s.g,
+                "dp/dy {dpdy} at y = {y}"
+            );
         }
         // The column's mass is rho0 H, and height_of_mass inverts the cumulative mass.
         let n = 20000;
         let mass: f64 = (0..n).map(|j| s.density((j as f64 + 0.5) / n as f64) / n as f64).sum();
         assert!((mass - 998.0).abs() < 1e-6, "mass {mass}");
-        let half: f64 = (0..n).map(|j| s.density(0.5 * (j as f64 + 0.5) / n as f64) * 0.5 / n as f64).sum();
+        let half: f64 =
+            (0..n).map(|j| s.density(0.5 * (j as f64 + 0.5) / n as f64) * 0.5 / n as f64).sum();
         assert!((s.height_of_mass(half) - 0.5).abs() < 1e-9, "{}", s.height_of_mass(half));
     }
 }

@@ -79,7 +79,15 @@ impl ArtificialViscosity {
 
     /// Pair (i, j)'s part of a_i, for an approaching pair; `None` for a receding one.
     #[inline(always)]
-    pub fn pair(&self, r: Vector, d2: f64, f: f64, n_i: f64, n_j: f64, v_ij: Vector) -> Option<Vector> {
+    pub fn pair(
+        &self,
+        r: Vector,
+        d2: f64,
+        f: f64,
+        n_i: f64,
+        n_j: f64,
+        v_ij: Vector,
+    ) -> Option<Vector> {
         let vr = v_ij.dot(&r);
         (vr < 0.0).then(|| {
             let rho_ij = 0.5 * self.mass * (n_i + n_j);

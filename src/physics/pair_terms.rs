@@ -13,9 +13,9 @@ use crate::math::Vector;
 use crate::neighbours::{Neighbours, Pair};
 use crate::particles::{Field, Kind, Particles, FLUID};
 use crate::physics::cleary1999_conduction::Conduction;
-use crate::physics::{eta2, laplacian_factor};
 use crate::physics::lind2012_shifting::Shifting;
 use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
+use crate::physics::{eta2, laplacian_factor};
 
 /// The pair terms of a case; a term the case does not call for is `None`.
 #[derive(Debug, Clone, Default)]
@@ -179,7 +179,8 @@ impl PairTerms {
         if self.shifting.is_some() {
             f.push(Field::Shift);
         }
-        if self.pressure.is_some() || self.viscous.is_some() || self.artificial_viscosity.is_some() {
+        if self.pressure.is_some() || self.viscous.is_some() || self.artificial_viscosity.is_some()
+        {
             f.push(Field::Acceleration);
         }
         if self.conduction.is_some() {
@@ -191,20 +192,42 @@ impl PairTerms {
     /// Sum every term over the pairs of each owned fluid particle: set the shifting
     /// direction, add the forces to the acceleration and the heating to dU/dt, and add each
     /// isothermal wall group's heat flow into the fluid to `wall_heat`.
-    pub fn evaluate<K: Kernel>(&self, kernel: &K, p: &mut Particles, nb: &Neighbours, wall_heat: &mut [ExactSum], scratch: &mut PairScratch) {
+    pub fn evaluate<K: Kernel>(
+        &self,
+        kernel: &K,
+        p: &mut Particles,
+        nb: &Neighbours,
+        wall_heat: &mut [ExactSum],
+        scratch: &mut PairScratch,
+    ) {
         self.gather(p, scratch);
         let PairScratch { gathered, mirror_mask, interior, sums, a_av } = scratch;
         // The sums are zero between evaluations (the last one took them), so only new places
         // need zeros.
         sums.resize(p.n_owned, Sums::default());
-        a_av.resize(if self.artificial_viscosity.is_some() { p.n_owned } else { 0 }, Vector::zeros());
+        a_av.resize(
+            if self.artificial_viscosity.is_some() { p.n_owned } else { 0 },
+            Vector::zeros(),
+        );
         let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
-        let view = PairInputs { gathered, mirror_mask, interior, kind, cond: conductivity.as_deref(), n_owned: *n_owned, e2: eta2(kernel.h()) };
+        let view = PairInputs {
+            gathered,
+            mirror_mask,
+            interior,
+            kind,
+            cond: conductivity.as_deref(),
+            n_owned: *n_owned,
+            e2: eta2(kernel.h()),
+        };
         self.sum_rows(&|r| kernel.w_and_f(r).1, nb, &view, sums, a_av, wall_heat);
         let kind = view.kind;
         for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
             let s = std::mem::take(&mut sums[i]);
-            let a_av = if self.artificial_viscosity.is_some() { std::mem::take(&mut a_av[i]) } else { Vector::zeros() };
+            let a_av = if self.artificial_viscosity.is_some() {
+                std::mem::take(&mut a_av[i])
+            } else {
+                Vector::zeros()
+            };
             if let Some(sh) = &self.shifting {
                 shift.as_mut().expect("shift field")[i] = sh.direction(s.grad_c);
             }
@@ -229,7 +252,15 @@ impl PairTerms {
     /// rows and of the others, each in the pass compiled for the terms present; return how many
     /// rows the interior pass took. `kernel_f`: the kernel's F(r) (for conduction's mirror
     /// pairs); `a_av`: the sums of artificial viscosity (empty without it).
-    fn sum_rows(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, view: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
+    fn sum_rows(
+        &self,
+        kernel_f: &dyn Fn(f64) -> f64,
+        nb: &Neighbours,
+        view: &PairInputs,
+        sums: &mut [Sums],
+        a_av: &mut [Vector],
+        wall_heat: &mut [ExactSum],
+    ) -> usize {
         let (rows, terms) = (nb.order().len(), self.present());
         let (mut row, mut interior) = (0, 0);
         while row < rows {
@@ -243,13 +274,25 @@ impl PairTerms {
     /// Pair (i, j)'s parts of the terms for which `on` is true, from i's and j's records and
     /// the pair's kernel values.
     #[inline(always)]
-    fn parts(&self, on: impl Fn(u8) -> bool, me: &Gathered, other: &Gathered, w: f64, f: f64, e2: f64) -> Parts {
+    fn parts(
+        &self,
+        on: impl Fn(u8) -> bool,
+        me: &Gathered,
+        other: &Gathered,
+        w: f64,
+        f: f64,
+        e2: f64,
+    ) -> Parts {
         let r = me.x - other.x;
         // The same number as the neighbour search's squared distance: the same positions (they
         // do not move between the search and the pair terms), and the squares of the same
         // differences summed in the same order (`simd::Filter`; a test there checks it).
         let d2 = r.norm_squared();
-        let (lap, inv_nn) = if on(VISCOUS | CONDUCTION) { (laplacian_factor(d2, f, e2), me.inv_n * other.inv_n) } else { (0.0, 0.0) };
+        let (lap, inv_nn) = if on(VISCOUS | CONDUCTION) {
+            (laplacian_factor(d2, f, e2), me.inv_n * other.inv_n)
+        } else {
+            (0.0, 0.0)
+        };
         let mut of_i = Sums::default();
         let mut grad_c_j = Vector::zeros();
         if on(SHIFTING) {
@@ -265,7 +308,14 @@ impl PairTerms {
             of_i.a_v = self.viscous.expect("viscosity is on").pair(lap, inv_nn, me.v - other.v);
         }
         let a_av = if on(ARTIFICIAL_VISCOSITY) {
-            self.artificial_viscosity.expect("artificial viscosity is on").pair(r, d2, f, me.n, other.n, me.v - other.v)
+            self.artificial_viscosity.expect("artificial viscosity is on").pair(
+                r,
+                d2,
+                f,
+                me.n,
+                other.n,
+                me.v - other.v,
+            )
         } else {
             None
         };
@@ -280,12 +330,31 @@ impl PairTerms {
     /// set (not for each kernel: `kernel_f`, used only by the mirror pairs of conduction, is
     /// called through a pointer).
     #[allow(clippy::too_many_arguments)]
-    fn rows<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
+    fn rows<const TERMS: u8, const INTERIOR: bool>(
+        &self,
+        kernel_f: &dyn Fn(f64) -> f64,
+        nb: &Neighbours,
+        first: usize,
+        v: &PairInputs,
+        sums: &mut [Sums],
+        a_av: &mut [Vector],
+        wall_heat: &mut [ExactSum],
+    ) -> usize {
         // SAFETY: `isa()` takes only a set the CPU has.
         #[cfg(target_arch = "x86_64")]
         match crate::simd::isa() {
-            crate::simd::Isa::Avx512 => return unsafe { self.rows_avx512::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat) },
-            crate::simd::Isa::Avx2 => return unsafe { self.rows_avx2::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat) },
+            crate::simd::Isa::Avx512 => {
+                return unsafe {
+                    self.rows_avx512::<TERMS, INTERIOR>(
+                        kernel_f, nb, first, v, sums, a_av, wall_heat,
+                    )
+                }
+            }
+            crate::simd::Isa::Avx2 => {
+                return unsafe {
+                    self.rows_avx2::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
+                }
+            }
             crate::simd::Isa::Scalar => {}
         }
         self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
@@ -300,7 +369,16 @@ impl PairTerms {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn rows_avx512<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
+    unsafe fn rows_avx512<const TERMS: u8, const INTERIOR: bool>(
+        &self,
+        kernel_f: &dyn Fn(f64) -> f64,
+        nb: &Neighbours,
+        first: usize,
+        v: &PairInputs,
+        sums: &mut [Sums],
+        a_av: &mut [Vector],
+        wall_heat: &mut [ExactSum],
+    ) -> usize {
         self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
     }
 
@@ -312,24 +390,51 @@ impl PairTerms {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,popcnt")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn rows_avx2<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
+    unsafe fn rows_avx2<const TERMS: u8, const INTERIOR: bool>(
+        &self,
+        kernel_f: &dyn Fn(f64) -> f64,
+        nb: &Neighbours,
+        first: usize,
+        v: &PairInputs,
+        sums: &mut [Sums],
+        a_av: &mut [Vector],
+        wall_heat: &mut [ExactSum],
+    ) -> usize {
         self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
     }
 
     /// The pass of `rows` itself.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn rows_with<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, nb: &Neighbours, first: usize, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) -> usize {
+    fn rows_with<const TERMS: u8, const INTERIOR: bool>(
+        &self,
+        kernel_f: &dyn Fn(f64) -> f64,
+        nb: &Neighbours,
+        first: usize,
+        v: &PairInputs,
+        sums: &mut [Sums],
+        a_av: &mut [Vector],
+        wall_heat: &mut [ExactSum],
+    ) -> usize {
         // What makes the unchecked indexing of the interior rows sound: one sum per owned
         // particle (of artificial viscosity too, where it is on), and a record for every
         // particle (`gather`).
-        assert!(sums.len() == v.n_owned && v.n_owned <= v.gathered.len(), "sums for the owned particles, records for all");
-        assert!(TERMS & ARTIFICIAL_VISCOSITY == 0 || a_av.len() == v.n_owned, "sums of artificial viscosity for the owned particles");
+        assert!(
+            sums.len() == v.n_owned && v.n_owned <= v.gathered.len(),
+            "sums for the owned particles, records for all"
+        );
+        assert!(
+            TERMS & ARTIFICIAL_VISCOSITY == 0 || a_av.len() == v.n_owned,
+            "sums of artificial viscosity for the owned particles"
+        );
         // A term missing from `TERMS` would be left out without a word.
         debug_assert_eq!(TERMS, self.present(), "the pass for the terms present");
         for (row, &i) in nb.order().iter().enumerate().skip(first) {
             let i = i as usize;
-            if (v.interior[i] && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize])) != INTERIOR {
+            if (v.interior[i]
+                && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize]))
+                != INTERIOR
+            {
                 return row;
             }
             self.row::<TERMS, INTERIOR>(kernel_f, i, nb.row(row), v, sums, a_av, wall_heat);
@@ -344,7 +449,16 @@ impl PairTerms {
     /// neither end needs a test and a partner's index needs no bounds check.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn row<const TERMS: u8, const INTERIOR: bool>(&self, kernel_f: &dyn Fn(f64) -> f64, i: usize, pairs: impl Iterator<Item = Pair>, v: &PairInputs, sums: &mut [Sums], a_av: &mut [Vector], wall_heat: &mut [ExactSum]) {
+    fn row<const TERMS: u8, const INTERIOR: bool>(
+        &self,
+        kernel_f: &dyn Fn(f64) -> f64,
+        i: usize,
+        pairs: impl Iterator<Item = Pair>,
+        v: &PairInputs,
+        sums: &mut [Sums],
+        a_av: &mut [Vector],
+        wall_heat: &mut [ExactSum],
+    ) {
         let on = |bits: u8| TERMS & bits != 0;
         let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
         let is_target = |i: usize| INTERIOR || (i < v.n_owned && v.kind[i] == FLUID);
@@ -353,7 +467,8 @@ impl PairTerms {
         // i's sums so far (from the rows before) in registers while its row adds to them in
         // order; no other pair of the row touches them.
         let mut mine = if i_target { sums[i] } else { Sums::default() };
-        let mut mine_av = if i_target && on(ARTIFICIAL_VISCOSITY) { a_av[i] } else { Vector::zeros() };
+        let mut mine_av =
+            if i_target && on(ARTIFICIAL_VISCOSITY) { a_av[i] } else { Vector::zeros() };
         for Pair { j, w, f } in pairs {
             let j_target = is_target(j);
             if !i_target && !j_target {
@@ -365,7 +480,8 @@ impl PairTerms {
                 mine.add(&parts.of_i);
             }
             if j_target {
-                partner_mut::<INTERIOR, _>(sums, j).add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i });
+                partner_mut::<INTERIOR, _>(sums, j)
+                    .add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i });
             }
             if let Some(a) = parts.a_av {
                 if i_target {
@@ -384,10 +500,34 @@ impl PairTerms {
                     partner_mut::<INTERIOR, _>(sums, j).heat -= heat;
                 } else {
                     if i_target {
-                        c.add_pair(kernel_f, &mut mine.heat, wall_heat, v.kind[j], v.mirror_mask[i], &me.x, &other.x, k_ij, t_ij, parts.lap, parts.inv_nn);
+                        c.add_pair(
+                            kernel_f,
+                            &mut mine.heat,
+                            wall_heat,
+                            v.kind[j],
+                            v.mirror_mask[i],
+                            &me.x,
+                            &other.x,
+                            k_ij,
+                            t_ij,
+                            parts.lap,
+                            parts.inv_nn,
+                        );
                     }
                     if j_target {
-                        c.add_pair(kernel_f, &mut sums[j].heat, wall_heat, v.kind[i], v.mirror_mask[j], &other.x, &me.x, k_ij, -t_ij, parts.lap, parts.inv_nn);
+                        c.add_pair(
+                            kernel_f,
+                            &mut sums[j].heat,
+                            wall_heat,
+                            v.kind[i],
+                            v.mirror_mask[j],
+                            &other.x,
+                            &me.x,
+                            k_ij,
+                            -t_ij,
+                            parts.lap,
+                            parts.inv_nn,
+                        );
                     }
                 }
             }
@@ -405,9 +545,14 @@ impl PairTerms {
     /// `scratch`.
     fn gather(&self, p: &Particles, scratch: &mut PairScratch) {
         scratch.mirror_mask.clear();
-        scratch.mirror_mask.extend(p.pos.iter().map(|x| self.conduction.as_ref().map_or(0, |c| c.mirrors_near(x))));
+        scratch.mirror_mask.extend(
+            p.pos.iter().map(|x| self.conduction.as_ref().map_or(0, |c| c.mirrors_near(x))),
+        );
         scratch.interior.clear();
-        scratch.interior.extend((0..p.len()).map(|j| j < p.n_owned && p.kind[j] == FLUID && scratch.mirror_mask[j] == 0));
+        scratch.interior.extend(
+            (0..p.len())
+                .map(|j| j < p.n_owned && p.kind[j] == FLUID && scratch.mirror_mask[j] == 0),
+        );
         let out = &mut scratch.gathered;
         out.clear();
         out.extend((0..p.len()).map(|j| Gathered {
@@ -416,7 +561,9 @@ impl PairTerms {
             n: p.n[j],
             // 1/n once per particle, so that no pair term divides by n.
             inv_n: 1.0 / p.n[j],
-            q: self.pressure.map_or(0.0, |pf| pf.p_over_n2(p.p.as_ref().expect("pressure field")[j], p.n[j], p.pos[j].y)),
+            q: self.pressure.map_or(0.0, |pf| {
+                pf.p_over_n2(p.p.as_ref().expect("pressure field")[j], p.n[j], p.pos[j].y)
+            }),
             t: p.temp.as_ref().map_or(0.0, |t| t[j]),
         }));
     }
@@ -530,8 +677,10 @@ mod tests {
         let mut p = crate::setup::initial_particles(&prm);
         for i in 0..p.len() {
             if p.kind[i] == FLUID {
-                p.pos[i] += Vector::new(noise(3 * i as u64), noise(3 * i as u64 + 1)) * (0.2 * prm.dx);
-                p.vel.as_mut().expect("velocity")[i] = Vector::new(noise(5 * i as u64), noise(5 * i as u64 + 1));
+                p.pos[i] +=
+                    Vector::new(noise(3 * i as u64), noise(3 * i as u64 + 1)) * (0.2 * prm.dx);
+                p.vel.as_mut().expect("velocity")[i] =
+                    Vector::new(noise(5 * i as u64), noise(5 * i as u64 + 1));
                 p.temp.as_mut().expect("temperature")[i] = 0.5 + 0.5 * noise(7 * i as u64);
             }
         }
@@ -540,15 +689,34 @@ mod tests {
         let (p, kernel) = (&s.p, WendlandC2::new(prm.h));
         let nb = Neighbours::build(&kernel, &p.pos, &p.gid, &p.kind, p.n_owned, prm.origin());
         let every = PairTerms {
-            shifting: Some(Shifting { a: prm.shifting, h: prm.h, inv_w_dx: 1.0 / kernel.w(prm.dx) }),
+            shifting: Some(Shifting {
+                a: prm.shifting,
+                h: prm.h,
+                inv_w_dx: 1.0 / kernel.w(prm.dx),
+            }),
             pressure: Some(PressureForce { mass: prm.mass, split: prm.hydrostatic_split() }),
             viscous: Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale)),
-            artificial_viscosity: Some(ArtificialViscosity::new(prm.mass, prm.artificial_viscosity, prm.c0, prm.h)),
-            conduction: Some(Conduction::new(prm.mass, prm.k, prm.laplacian_scale, prm.h, prm.support, &prm.walls, prm.mirror_adiabatic)),
+            artificial_viscosity: Some(ArtificialViscosity::new(
+                prm.mass,
+                prm.artificial_viscosity,
+                prm.c0,
+                prm.h,
+            )),
+            conduction: Some(Conduction::new(
+                prm.mass,
+                prm.k,
+                prm.laplacian_scale,
+                prm.h,
+                prm.support,
+                &prm.walls,
+                prm.mirror_adiabatic,
+            )),
         };
         assert!(p.conductivity.is_some(), "a conductivity field");
         let bits = |sums: &[Sums], a_av: &[Vector]| -> Vec<u64> {
-            let sums = sums.iter().flat_map(|s| [s.grad_c, s.a_p, s.a_v].into_iter().flat_map(|v| [v.x, v.y]).chain([s.heat]));
+            let sums = sums.iter().flat_map(|s| {
+                [s.grad_c, s.a_p, s.a_v].into_iter().flat_map(|v| [v.x, v.y]).chain([s.heat])
+            });
             sums.chain(a_av.iter().flat_map(|a| [a.x, a.y])).map(f64::to_bits).collect()
         };
         for set in 0..32u8 {
@@ -557,7 +725,9 @@ mod tests {
                 shifting: every.shifting.filter(|_| on(SHIFTING)),
                 pressure: every.pressure.filter(|_| on(PRESSURE)),
                 viscous: every.viscous.filter(|_| on(VISCOUS)),
-                artificial_viscosity: every.artificial_viscosity.filter(|_| on(ARTIFICIAL_VISCOSITY)),
+                artificial_viscosity: every
+                    .artificial_viscosity
+                    .filter(|_| on(ARTIFICIAL_VISCOSITY)),
                 conduction: every.conduction.clone().filter(|_| on(CONDUCTION)),
             };
             assert_eq!(terms.present(), set);
@@ -574,15 +744,29 @@ mod tests {
             };
             let groups = prm.walls.len();
             let av_len = if on(ARTIFICIAL_VISCOSITY) { p.n_owned } else { 0 };
-            let (mut sums, mut a_av, mut heat) = (vec![Sums::default(); p.n_owned], vec![Vector::zeros(); av_len], vec![ExactSum::new(1.0); groups]);
+            let (mut sums, mut a_av, mut heat) = (
+                vec![Sums::default(); p.n_owned],
+                vec![Vector::zeros(); av_len],
+                vec![ExactSum::new(1.0); groups],
+            );
             let kernel_f = |r: f64| kernel.w_and_f(r).1;
             let taken = terms.sum_rows(&kernel_f, &nb, &view, &mut sums, &mut a_av, &mut heat);
-            let (mut want, mut want_av, mut want_heat) = (vec![Sums::default(); p.n_owned], vec![Vector::zeros(); av_len], vec![ExactSum::new(1.0); groups]);
+            let (mut want, mut want_av, mut want_heat) = (
+                vec![Sums::default(); p.n_owned],
+                vec![Vector::zeros(); av_len],
+                vec![ExactSum::new(1.0); groups],
+            );
             for (row, &i) in nb.order().iter().enumerate() {
                 with_term_set!(set, T => terms.row::<T, false>(&kernel_f, i as usize, nb.row(row), &view, &mut want, &mut want_av, &mut want_heat));
             }
-            assert!(bits(&sums, &a_av) == bits(&want, &want_av), "term set {set:05b}: the sums differ");
-            assert!(heat.iter().zip(&want_heat).all(|(a, b)| a.raw() == b.raw()), "term set {set:05b}: the wall heat differs");
+            assert!(
+                bits(&sums, &a_av) == bits(&want, &want_av),
+                "term set {set:05b}: the sums differ"
+            );
+            assert!(
+                heat.iter().zip(&want_heat).all(|(a, b)| a.raw() == b.raw()),
+                "term set {set:05b}: the wall heat differs"
+            );
             // Each term present sums something, and each term absent nothing.
             let sum_of = |term: fn(&Sums) -> [f64; 2]| sums.iter().any(|s| term(s) != [0.0; 2]);
             let fields: [(u8, fn(&Sums) -> [f64; 2]); 4] = [
@@ -594,10 +778,17 @@ mod tests {
             for (bit, term) in fields {
                 assert_eq!(sum_of(term), on(bit), "term set {set:05b}, term {bit:05b}");
             }
-            assert_eq!(a_av.iter().any(|a| *a != Vector::zeros()), on(ARTIFICIAL_VISCOSITY), "term set {set:05b}, artificial viscosity");
+            assert_eq!(
+                a_av.iter().any(|a| *a != Vector::zeros()),
+                on(ARTIFICIAL_VISCOSITY),
+                "term set {set:05b}, artificial viscosity"
+            );
             // The interior pass took part, and so did the general one.
             let rows = nb.order().len();
-            assert!(taken > rows / 4 && taken < rows, "term set {set:05b}: the interior pass took {taken} of {rows} rows");
+            assert!(
+                taken > rows / 4 && taken < rows,
+                "term set {set:05b}: the interior pass took {taken} of {rows} rows"
+            );
         }
     }
 }

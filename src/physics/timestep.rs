@@ -12,7 +12,13 @@ pub fn local_maxima(p: &Particles) -> (f64, f64) {
     let n = p.n_owned;
     let largest = |field: &Option<Vec<Vector>>| {
         field.as_ref().map_or(0.0, |f| {
-            let squares = p.kind[..n].iter().zip(&f[..n]).map(|(&kind, x)| if kind == FLUID { x.norm_squared() } else { 0.0 });
+            let squares = p.kind[..n].iter().zip(&f[..n]).map(|(&kind, x)| {
+                if kind == FLUID {
+                    x.norm_squared()
+                } else {
+                    0.0
+                }
+            });
             squares.fold(0.0f64, |m, s| if s > m { s } else { m }).sqrt()
         })
     };

@@ -15,14 +15,27 @@ pub fn case(name: &str) -> String {
 }
 
 pub fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).env_remove(FILE_LOCKING).env_remove(SIMD).output().expect("binary runs")
+    Command::new(BIN)
+        .args(args)
+        .env_remove(FILE_LOCKING)
+        .env_remove(SIMD)
+        .output()
+        .expect("binary runs")
 }
 
 /// The binary started without mpirun (one rank) in the background, in its own process group,
 /// output discarded.
 pub fn spawn(args: &[&str]) -> Child {
     use std::os::unix::process::CommandExt;
-    Command::new(BIN).args(args).env_remove(FILE_LOCKING).env_remove(SIMD).stdout(Stdio::null()).stderr(Stdio::piped()).process_group(0).spawn().expect("binary starts")
+    Command::new(BIN)
+        .args(args)
+        .env_remove(FILE_LOCKING)
+        .env_remove(SIMD)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .expect("binary starts")
 }
 
 /// `scripts/test.sh` runs the tests with HDF5 file locking off in the test process (this
@@ -67,7 +80,12 @@ pub fn mpirun_with(n: usize, envs: &[(&str, &str)], args: &[&str]) -> Output {
 /// `mpirun` started in the background (its own process group), output discarded.
 pub fn mpirun_spawn(n: usize, args: &[&str]) -> Child {
     use std::os::unix::process::CommandExt;
-    mpirun_command(n, args).stdout(Stdio::null()).stderr(Stdio::piped()).process_group(0).spawn().expect("mpirun starts")
+    mpirun_command(n, args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .expect("mpirun starts")
 }
 
 /// `mpirun` that must succeed; returns its stderr.
@@ -85,7 +103,12 @@ pub fn skipped(test: &str, why: &str) {
     let line = format!("SKIPPED {test}: {why}\n");
     eprint!("{line}");
     if let Some(path) = std::env::var_os("THERMOSPH_SKIPPED") {
-        std::fs::OpenOptions::new().create(true).append(true).open(path).and_then(|mut f| f.write_all(line.as_bytes())).expect("the skip log is writable");
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .and_then(|mut f| f.write_all(line.as_bytes()))
+            .expect("the skip log is writable");
     }
 }
 
@@ -106,7 +129,11 @@ pub fn h5_files(dir: &Path, prefix: &str) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with(prefix) && n.ends_with(".h5")))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(prefix) && n.ends_with(".h5"))
+        })
         .collect();
     v.sort();
     v
@@ -125,11 +152,20 @@ pub fn differing_datasets(a: &Path, b: &Path) -> Vec<String> {
     let (fa, fb) = (open(a), open(b));
     let (na, nb) = (dataset_paths(&fa, "/"), dataset_paths(&fb, "/"));
     assert!(!na.is_empty(), "{}: no datasets", a.display());
-    let mut diff: Vec<String> = na.iter().filter(|n| !nb.contains(n)).map(|n| format!("{n}: only in {}", a.display())).collect();
-    diff.extend(nb.iter().filter(|n| !na.contains(n)).map(|n| format!("{n}: only in {}", b.display())));
+    let mut diff: Vec<String> = na
+        .iter()
+        .filter(|n| !nb.contains(n))
+        .map(|n| format!("{n}: only in {}", a.display()))
+        .collect();
+    diff.extend(
+        nb.iter().filter(|n| !na.contains(n)).map(|n| format!("{n}: only in {}", b.display())),
+    );
     for name in na.iter().filter(|n| nb.contains(n)) {
         let (da, db) = (fa.dataset(name).unwrap(), fb.dataset(name).unwrap());
-        let (ta, tb) = (da.dtype().unwrap().to_descriptor().unwrap(), db.dtype().unwrap().to_descriptor().unwrap());
+        let (ta, tb) = (
+            da.dtype().unwrap().to_descriptor().unwrap(),
+            db.dtype().unwrap().to_descriptor().unwrap(),
+        );
         if da.shape() != db.shape() {
             diff.push(format!("{name}: shape {:?} against {:?}", da.shape(), db.shape()));
         } else if ta != tb {
@@ -158,9 +194,17 @@ fn dataset_paths(group: &hdf5::Group, prefix: &str) -> Vec<String> {
 /// The index of the first element whose bits differ between two datasets of the same shape and
 /// element type `t` (floats are compared by their bits, so -0.0 and 0.0 differ and a NaN equals
 /// only the same NaN).
-fn first_differing_element(a: &hdf5::Dataset, b: &hdf5::Dataset, t: &hdf5::types::TypeDescriptor) -> Option<usize> {
+fn first_differing_element(
+    a: &hdf5::Dataset,
+    b: &hdf5::Dataset,
+    t: &hdf5::types::TypeDescriptor,
+) -> Option<usize> {
     use hdf5::types::{FloatSize, IntSize, TypeDescriptor as T};
-    fn first<E: hdf5::H5Type, K: PartialEq>(a: &hdf5::Dataset, b: &hdf5::Dataset, key: impl Fn(&E) -> K) -> Option<usize> {
+    fn first<E: hdf5::H5Type, K: PartialEq>(
+        a: &hdf5::Dataset,
+        b: &hdf5::Dataset,
+        key: impl Fn(&E) -> K,
+    ) -> Option<usize> {
         let (va, vb) = (a.read_raw::<E>().unwrap(), b.read_raw::<E>().unwrap());
         va.iter().zip(&vb).position(|(x, y)| key(x) != key(y))
     }
