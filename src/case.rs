@@ -451,8 +451,7 @@ fn locate(text: &str, e: &toml::de::Error) -> CaseError {
         // The table the parser was in: the header at or before the reported line.
         let table = all
             .iter()
-            .filter(|(l, _, v)| *l <= at.max(1) + 1 && v.is_empty())
-            .last()
+            .rfind(|(l, _, v)| *l <= at.max(1) + 1 && v.is_empty())
             .map(|(_, k, _)| k.clone())
             .unwrap_or_default();
         let header = all.iter().find(|(_, k, v)| *k == table && v.is_empty()).map(|(l, _, _)| *l);

@@ -331,10 +331,10 @@ impl Domain for MpiDomain {
         self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_HALO);
         let w = p.width(halo);
-        for side in 0..2 {
+        for (recv, got) in self.recv.iter_mut().zip(&got) {
             let start = p.len();
-            p.push_packed(&got[side], halo);
-            self.recv[side] = (start, got[side].len() / w);
+            p.push_packed(got, halo);
+            *recv = (start, got.len() / w);
         }
         Ok(())
     }
@@ -346,13 +346,13 @@ impl Domain for MpiDomain {
         let out = self.send.each_ref().map(|idx| p.records(idx, fields));
         self.halo_words += (out[0].len() + out[1].len()) as u64;
         let got = self.swap(&out, TAG_REFRESH);
-        for side in 0..2 {
+        for (&(start, count), got) in self.recv.iter().zip(&got) {
             debug_assert_eq!(
-                got[side].len(),
-                self.recv[side].1 * p.width(fields),
+                got.len(),
+                count * p.width(fields),
                 "a refresh of as many halo copies as the exchange made"
             );
-            p.set_packed(self.recv[side].0, fields, &got[side]);
+            p.set_packed(start, fields, got);
         }
     }
 
@@ -425,10 +425,10 @@ impl Domain for MpiDomain {
         let fields = p.fields();
         let mut to = vec![Vec::new(); self.size];
         let mut keep = vec![false; p.n_owned];
-        for i in 0..p.n_owned {
-            let owner = cuts.partition_point(|&c| c <= p.pos[i].x);
+        for (i, (kept, r)) in keep.iter_mut().zip(&p.pos).enumerate() {
+            let owner = cuts.partition_point(|&c| c <= r.x);
             if owner == self.rank {
-                keep[i] = true;
+                *kept = true;
             } else {
                 to[owner].push(i);
             }

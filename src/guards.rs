@@ -78,9 +78,9 @@ pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
     let finite_scalar = |v: &f64| v.is_finite();
     let in_bounds = |n: &f64| (*n >= n_lo) & (*n <= n_hi);
     let all_vectors =
-        |f: &Option<Vec<Vector>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, finite_vector));
+        |f: &Option<Vec<Vector>>| f.as_ref().is_none_or(|v| all_owned_fluid(p, v, finite_vector));
     let all_scalars =
-        |f: &Option<Vec<f64>>| f.as_ref().map_or(true, |v| all_owned_fluid(p, v, finite_scalar));
+        |f: &Option<Vec<f64>>| f.as_ref().is_none_or(|v| all_owned_fluid(p, v, finite_scalar));
     if all_vectors(&p.vel)
         & all_vectors(&p.acc)
         & all_scalars(&p.temp)
@@ -91,10 +91,10 @@ pub fn unphysical(p: &Particles, prm: &Params) -> Option<String> {
     }
     (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).find_map(|i| {
         let finite = |name: &str, ok: bool| (!ok).then(|| format!("fluid particle {} has a non-finite {name}", p.gid[i]));
-        finite("velocity", p.vel.as_ref().map_or(true, |v| finite_vector(&v[i])))
-            .or_else(|| finite("acceleration", p.acc.as_ref().map_or(true, |a| finite_vector(&a[i]))))
-            .or_else(|| finite("temperature", p.temp.as_ref().map_or(true, |t| finite_scalar(&t[i]))))
-            .or_else(|| finite("heating rate", p.energy_rate.as_ref().map_or(true, |r| finite_scalar(&r[i]))))
+        finite("velocity", p.vel.as_ref().is_none_or(|v| finite_vector(&v[i])))
+            .or_else(|| finite("acceleration", p.acc.as_ref().is_none_or(|a| finite_vector(&a[i]))))
+            .or_else(|| finite("temperature", p.temp.as_ref().is_none_or(|t| finite_scalar(&t[i]))))
+            .or_else(|| finite("heating rate", p.energy_rate.as_ref().is_none_or(|r| finite_scalar(&r[i]))))
             .or_else(|| {
                 (!in_bounds(&p.n[i])).then(|| {
                     format!(

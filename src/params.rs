@@ -571,7 +571,8 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         let mut hi = Vector::repeat(f64::INFINITY);
         for (d, range) in [g.x, g.y].iter().enumerate() {
             if let Some([a, b]) = *range {
-                if !(a < b) {
+                // Also a NaN bound: not less.
+                if a.partial_cmp(&b) != Some(std::cmp::Ordering::Less) {
                     return Err(err(
                         &key(["x", "y"][d]),
                         format!("[{a}, {b}]"),

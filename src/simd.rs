@@ -170,9 +170,9 @@ static PACK: [([i32; 8], [i32; 8]); 16] = {
         let (mut kept, mut lane) = (0, 0);
         while lane < 4 {
             if mask & (1 << lane) != 0 {
-                t[mask].0[2 * kept] = 2 * lane as i32;
-                t[mask].0[2 * kept + 1] = 2 * lane as i32 + 1;
-                t[mask].1[kept] = lane as i32;
+                t[mask].0[2 * kept] = 2 * lane;
+                t[mask].0[2 * kept + 1] = 2 * lane + 1;
+                t[mask].1[kept] = lane;
                 kept += 1;
             }
             lane += 1;
@@ -344,7 +344,7 @@ mod tests {
     /// same positions, (x_i - x_j).norm_squared(), which they use for the Laplacian factor.
     #[test]
     fn kept_squared_distances_are_those_of_the_pair_terms() {
-        let xi = Vector::new(0.3141592653589793, -2.718281828459045);
+        let xi = Vector::new(0.2961734012345679, -2.7390625117);
         let n = 37;
         let idx: Vec<u32> = (0..n as u32).collect();
         let at = |k: usize| {

@@ -261,7 +261,7 @@ impl<D: Domain> Solver<D> {
             // Moving particles are put back in cell order every few steps, for the neighbour
             // search and the pair loops (they move a fraction of a cell per step); the halo is
             // dropped first, since the exchange places its copies.
-            if self.prm.flow && self.step % CELL_ORDER_STEPS == 0 {
+            if self.prm.flow && self.step.is_multiple_of(CELL_ORDER_STEPS) {
                 let t = Instant::now();
                 self.p.drop_halo();
                 let order = self.nb.cell_order(
@@ -366,7 +366,7 @@ impl<D: Domain> Solver<D> {
         self.t_integrate += t.elapsed();
         let heat_before: Vec<f64> = self.report.wall_heat.iter().map(|s| s.value()).collect();
         let k = self.prm.rebalance_steps;
-        if self.prm.flow && k > 0 && self.step % k == 0 {
+        if self.prm.flow && k > 0 && self.step.is_multiple_of(k) {
             let t = Instant::now();
             let imbalance = self.domain.imbalance(self.p.n_owned);
             self.max_imbalance = self.max_imbalance.max(imbalance);
@@ -407,10 +407,8 @@ impl<D: Domain> Solver<D> {
         }
         let p = &self.p;
         if let Some(vel) = &p.vel {
-            for i in 0..p.n_owned {
-                if p.kind[i] == FLUID {
-                    self.window_ke.add(0.5 * self.prm.mass * vel[i].norm_squared() * dt);
-                }
+            for (v, _) in vel.iter().zip(&p.kind).take(p.n_owned).filter(|(_, &k)| k == FLUID) {
+                self.window_ke.add(0.5 * self.prm.mass * v.norm_squared() * dt);
             }
         }
         if self.time - self.window_start >= self.prm.steady_window {

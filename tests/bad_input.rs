@@ -269,7 +269,7 @@ fn every_malformed_case_is_rejected_naming_key_value_and_line() {
         let out = run(&["check", path.to_str().unwrap()]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{what}: accepted");
-        assert!(err.contains(&format!("line ")), "{what}: no line in {err}");
+        assert!(err.contains(&"line ".to_string()), "{what}: no line in {err}");
         if !key.is_empty() {
             assert!(err.contains(&format!("`{key}`")), "{what}: key {key} not named in {err}");
         }

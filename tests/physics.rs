@@ -145,13 +145,10 @@ fn steady_conduction_between_isothermal_walls_is_linear() {
     assert!(s.is_steady(), "not steady by t = {}", s.time);
     let t = s.p.temp.as_ref().unwrap();
     let (mut worst, mut at) = (0.0f64, Vector::zeros());
-    for i in 0..s.p.n_owned {
-        if s.p.kind[i] == FLUID {
-            let exact = 2.0 - s.p.pos[i].x;
-            if (t[i] - exact).abs() > worst {
-                worst = (t[i] - exact).abs();
-                at = s.p.pos[i];
-            }
+    for ((&kind, r), &ti) in s.p.kind.iter().zip(&s.p.pos).zip(t).take(s.p.n_owned) {
+        let error = (ti - (2.0 - r.x)).abs();
+        if kind == FLUID && error > worst {
+            (worst, at) = (error, *r);
         }
     }
     // Largest error sits in the corners, where the adiabatic wall average is one-sided.
@@ -286,7 +283,7 @@ fn stokes_limit_cavity_matches_the_clamped_plate() {
     let (mut sum, mut count) = (0.0, 0);
     while s.time < 2.0 * t_diff {
         s.advance().unwrap();
-        if s.time > t_diff && s.step % 100 == 0 {
+        if s.time > t_diff && s.step.is_multiple_of(100) {
             sum += centre_psi(&s);
             count += 1;
         }
@@ -333,12 +330,11 @@ fn viscous_force_of_a_parabolic_profile_is_exact_on_the_lattice() {
     let acc = s.p.acc.as_ref().unwrap();
     let support = s.prm.support;
     let mut checked = 0;
-    for i in 0..s.p.n_owned {
-        let r = s.p.pos[i];
+    for ((&kind, r), a) in s.p.kind.iter().zip(&s.p.pos).zip(acc).take(s.p.n_owned) {
         // Away from the open ends (free surfaces) and from the walls.
-        if s.p.kind[i] == FLUID && (r.x - 1.0).abs() < 0.5 && r.y > support && r.y < 1.0 - support {
-            assert!((acc[i].x / (-8.0 * 0.1) - 1.0).abs() < 1e-9, "a_x = {} at {r:?}", acc[i].x);
-            assert!(acc[i].y.abs() < 1e-9, "a_y = {} at {r:?}", acc[i].y);
+        if kind == FLUID && (r.x - 1.0).abs() < 0.5 && r.y > support && r.y < 1.0 - support {
+            assert!((a.x / (-8.0 * 0.1) - 1.0).abs() < 1e-9, "a_x = {} at {r:?}", a.x);
+            assert!(a.y.abs() < 1e-9, "a_y = {} at {r:?}", a.y);
             checked += 1;
         }
     }

@@ -129,7 +129,8 @@ fn the_guards_name_each_cause_wherever_it_is() {
     let fluid: Vec<usize> = (0..clean.n_owned).filter(|&i| clean.kind[i] == FLUID).collect();
     let k = fluid[fluid.len() / 2];
     let (dx, n0) = (prm.dx, prm.n0);
-    let spoils: [(&str, fn(&mut Particles, usize, f64, f64)); 9] = [
+    type Spoil = (&'static str, fn(&mut Particles, usize, f64, f64));
+    let spoils: [Spoil; 9] = [
         ("left the domain", |p, k, _, _| p.pos[k].y = f64::NAN),
         ("left the domain", |p, k, _, _| p.pos[k].x = 1e9),
         ("entered the left wall", |p, k, dx, _| p.pos[k].x = -0.1 * dx),
@@ -179,7 +180,7 @@ fn the_particles_made_strip_by_strip_are_those_of_the_whole_case() {
         let mut joined = Vec::new();
         for s in cuts.windows(2) {
             let strip = initial_particles_where(&prm, |r| r.x >= s[0] && r.x < s[1]);
-            assert!(strip.len() > 0 && strip.n_owned == strip.len(), "{name}: strip {s:?}");
+            assert!(!strip.is_empty() && strip.n_owned == strip.len(), "{name}: strip {s:?}");
             assert!(
                 strip.pos.iter().all(|r| r.x >= s[0] && r.x < s[1]),
                 "{name}: a particle outside strip {s:?}"

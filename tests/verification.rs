@@ -251,8 +251,8 @@ fn transient_conduction_across_a_conductivity_jump_converges_to_the_series_solut
 }
 
 /// Start-up of Poiseuille flow between walls at x = 0 and x = 1, periodic along y, driven by
-/// gravity g along -y: v(x, t) = -g/(2 nu) x (1 - x)
-///   + sum_{n odd} 4 g/(nu n^3 pi^3) sin(n pi x) exp(-n^2 pi^2 nu t).
+/// gravity g along -y:
+/// v(x, t) = -g/(2 nu) x (1 - x) + sum_{n odd} 4 g/(nu n^3 pi^3) sin(n pi x) exp(-n^2 pi^2 nu t).
 /// Returns the RMS error of v over the fluid at each time, in units of the steady maximum.
 fn poiseuille_errors(nx: usize, h_factor: f64, rows: usize, times: &[f64]) -> Vec<f64> {
     let sets = [

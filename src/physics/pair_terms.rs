@@ -769,7 +769,8 @@ mod tests {
             );
             // Each term present sums something, and each term absent nothing.
             let sum_of = |term: fn(&Sums) -> [f64; 2]| sums.iter().any(|s| term(s) != [0.0; 2]);
-            let fields: [(u8, fn(&Sums) -> [f64; 2]); 4] = [
+            type TermSum = (u8, fn(&Sums) -> [f64; 2]);
+            let fields: [TermSum; 4] = [
                 (SHIFTING, |s| [s.grad_c.x, s.grad_c.y]),
                 (PRESSURE, |s| [s.a_p.x, s.a_p.y]),
                 (VISCOUS, |s| [s.a_v.x, s.a_v.y]),
