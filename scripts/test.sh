@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
-# The whole test suite from a fresh machine: install, build, cargo test (release), the debug
-# assertions, then Slurm for real.
+# The whole test suite from a fresh machine: install, build, fmt and clippy, cargo test
+# (release), the debug assertions, then Slurm for real.
 set -euo pipefail
 source "$(dirname "$0")/setup.sh"
 # Checks that a test cannot make on this machine (an instruction set the CPU lacks, ParaView
 # not installed) are listed here by the tests and counted at the end, never passed unseen.
 export THERMOSPH_SKIPPED
 THERMOSPH_SKIPPED=$(mktemp /tmp/thermosph-skipped.XXXXXX)
+# Layout and lints first, before the long runs.
+cargo fmt --check
+cargo clippy --release --all-targets --quiet -- -D warnings
 # HDF5 file locking off in the test process only (see tests/common/mod.rs): the runs under test
 # lock their files as usual.
 HDF5_USE_FILE_LOCKING=FALSE cargo test --release
