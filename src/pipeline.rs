@@ -264,7 +264,7 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
         }
         if prm.artificial_viscosity > 0.0 {
             terms.artificial_viscosity =
-                Some(ArtificialViscosity::new(prm.mass, prm.artificial_viscosity, prm.c0, prm.h));
+                Some(ArtificialViscosity::new(prm.artificial_viscosity, prm.c0, prm.h));
         }
     }
     if prm.thermal {

@@ -436,7 +436,7 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
         shifting: Some(Shifting { a: 0.5, h: prm.h, inv_w_dx: 1.0 / kernel.w(prm.dx) }),
         pressure: Some(PressureForce { mass: prm.mass, split: None }),
         viscous: Some(ViscousForce::new(prm.mass, prm.mu)),
-        artificial_viscosity: Some(ArtificialViscosity::new(prm.mass, 0.1, prm.c0, prm.h)),
+        artificial_viscosity: Some(ArtificialViscosity::new(0.1, prm.c0, prm.h)),
         conduction: Some(Conduction::new(
             prm.mass,
             prm.k,
@@ -540,4 +540,34 @@ fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
         }
         assert!(checked > 100);
     }
+}
+
+/// Artificial viscosity (the only term of the tank that could) does not depend on the unit of
+/// mass: the tank with its density in kg/m^3 and in units of 1/1024 of that (every mass and
+/// pressure a power of two apart, so the arithmetic scales exactly) moves its particles
+/// bitwise the same way. Without the mass factor of Monaghan's sum the effective alpha was
+/// alpha / m, and the two runs parted.
+#[test]
+fn artificial_viscosity_does_not_depend_on_the_unit_of_mass() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/cases/hydrostatic_tank.toml"
+    ))
+    .unwrap();
+    let run = |density: f64| {
+        let sets = ["resolution.nx=20".to_string(), format!("fluid.density={density}")];
+        let c = case::parse(&text, &sets).expect("case parses");
+        let prm = params::derive(&c, &text, &[]).expect("case is valid");
+        assert!(prm.artificial_viscosity > 0.0, "the tank has artificial viscosity");
+        let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
+        while s.step < 400 {
+            s.advance().unwrap();
+        }
+        s.p.vel.clone().expect("velocity")
+    };
+    let (kg, scaled) = (run(1000.0), run(1000.0 * 1024.0));
+    let largest = kg.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    let apart = kg.iter().zip(&scaled).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+    assert!(largest > 0.0, "the tank never moved");
+    assert_eq!(apart, 0.0, "velocities up to {largest:e} m/s differ by up to {apart:e} m/s");
 }

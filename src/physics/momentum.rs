@@ -58,13 +58,12 @@ impl ViscousForce {
 
 /// Artificial viscosity of Monaghan (1992): a_i = -sum_j m Pi_ij grad_i W_ij with
 /// Pi_ij = -alpha c0 h mu_ij / rho_ij, mu_ij = v_ij . r_ij/(|r_ij|^2 + eta^2), for approaching
-/// pairs only (v_ij . r_ij < 0), and rho_ij the mean of the pair's densities. It damps the
-/// sound waves and particle-scale noise an inviscid weakly compressible fluid otherwise keeps;
-/// pairwise antisymmetric, so momentum is conserved.
+/// pairs only (v_ij . r_ij < 0), and rho_ij = m (n_i + n_j)/2 the mean of the pair's densities,
+/// so that m / rho_ij = 2/(n_i + n_j) and the term does not depend on the unit of mass. It damps
+/// the sound waves and particle-scale noise an inviscid weakly compressible fluid otherwise
+/// keeps; pairwise antisymmetric, so momentum is conserved.
 #[derive(Debug, Clone, Copy)]
 pub struct ArtificialViscosity {
-    /// Particle mass (kg per unit depth).
-    pub mass: f64,
     /// alpha c0 h (m^2/s).
     pub coef: f64,
     /// eta^2 (m^2).
@@ -73,8 +72,8 @@ pub struct ArtificialViscosity {
 
 impl ArtificialViscosity {
     /// Strength `alpha` at sound speed `c0` (m/s) and smoothing length `h` (m).
-    pub fn new(mass: f64, alpha: f64, c0: f64, h: f64) -> Self {
-        Self { mass, coef: alpha * c0 * h, e2: eta2(h) }
+    pub fn new(alpha: f64, c0: f64, h: f64) -> Self {
+        Self { coef: alpha * c0 * h, e2: eta2(h) }
     }
 
     /// Pair (i, j)'s part of a_i, for an approaching pair; `None` for a receding one.
@@ -90,9 +89,9 @@ impl ArtificialViscosity {
     ) -> Option<Vector> {
         let vr = v_ij.dot(&r);
         (vr < 0.0).then(|| {
-            let rho_ij = 0.5 * self.mass * (n_i + n_j);
+            let n_ij = 0.5 * (n_i + n_j);
             let mu = vr / (d2 + self.e2);
-            r * (f * self.coef * mu / rho_ij)
+            r * (f * self.coef * mu / n_ij)
         })
     }
 }

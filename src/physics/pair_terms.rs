@@ -697,7 +697,6 @@ mod tests {
             pressure: Some(PressureForce { mass: prm.mass, split: prm.hydrostatic_split() }),
             viscous: Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale)),
             artificial_viscosity: Some(ArtificialViscosity::new(
-                prm.mass,
                 prm.artificial_viscosity,
                 prm.c0,
                 prm.h,
