@@ -355,7 +355,7 @@ pub fn run(
         reference: reference_for(prm.rayleigh, prm.prandtl),
         lid_driven,
         stage_seconds,
-        halo_bytes_per_step: 8.0 * halo_words as f64 / solver.step.max(1) as f64,
+        halo_bytes_per_step: 8.0 * halo_words as f64 / (solver.step - first_step).max(1) as f64,
         peak_memory_bytes: solver.domain.sum_count(status_bytes("VmHWM")),
         library_memory_bytes: solver.domain.sum_count(status_bytes("RssFile")),
         cpu_steal_fraction,

@@ -86,6 +86,17 @@ fn a_restart_continues_bitwise_on_any_rank_count() {
         "restarted wall {} s does not include the checkpoint's {carried} s",
         wall(&idle)
     );
+    // The halo traffic a step is this invocation's over its own steps: about the first part's.
+    let cont = tmp("cont");
+    run_cavity(2, &cont, 400, Some(checkpoint(&head, 200).to_str().unwrap()));
+    let halo = |d: &Path| summary(d)["halo_bytes_per_step"].as_f64().unwrap();
+    let ratio = halo(&cont) / halo(&head);
+    assert!(
+        (0.8..1.25).contains(&ratio),
+        "halo bytes a step: continued {} against {}",
+        halo(&cont),
+        halo(&head)
+    );
     assert!(
         differing_datasets(&checkpoint(&full, 400), &checkpoint(&second, 400)).is_empty(),
         "restart at 200 on 3 ranks differs at 400"
