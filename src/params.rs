@@ -625,7 +625,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                 // Gravity on the equation of state compresses the fluid by g H/c0^2 over the
                 // height: at most 0.01 where the SPH sums carry the hydrostatic load, at most 0.2
                 // where it is split off (a larger c0 there only amplifies the density noise of
-                // the sums; see README, thermal-expansion EOS).
+                // the sums; see docs/method.md, hydrostatic split).
                 if gravity_applied {
                     let compression = if fl.subtract_hydrostatic { 0.2 } else { 0.01 };
                     c = c.max((gravity * height / compression).sqrt());

@@ -12,7 +12,7 @@ pub mod timestep;
 use crate::math::Vector;
 use serde::Serialize;
 
-/// Equations of state (docs/PHYSICS.md), with background pressure `pb` (Pa).
+/// Equations of state (docs/method.md), with background pressure `pb` (Pa).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub enum EquationOfState {
     /// p = c0^2 (rho - rho0) + p_b (Morris 1997, eq. 17).
@@ -38,7 +38,7 @@ pub enum EquationOfState {
         t0: f64,
     },
     /// p = c0^2 (rho - rho0 (1 - beta (T - T0))) + p_b: the reference density falls with
-    /// temperature (docs/PHYSICS.md, thermal expansion; in the spirit of Szewc et al. 2011).
+    /// temperature (docs/method.md, thermal expansion; in the spirit of Szewc et al. 2011).
     ThermalExpansion {
         /// Reference density at T0 (kg/m^3).
         rho0: f64,

@@ -1,4 +1,4 @@
-//! Time-step limits (docs/PHYSICS.md): acoustic 0.25 h/(c0 + |v|max), viscous 0.125 h^2/nu,
+//! Time-step limits (docs/method.md): acoustic 0.25 h/(c0 + |v|max), viscous 0.125 h^2/nu,
 //! thermal 0.125 h^2/a, force 0.25 sqrt(h/|a|max). The caller takes the global minimum.
 
 use crate::math::Vector;
