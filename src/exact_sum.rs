@@ -2,7 +2,9 @@
 //! (resolution `scale * 2^-80`), and integers add associatively, so a sum over particles gives
 //! the same bits on any number of ranks and in any order.
 
-/// Fixed-point accumulator. Terms must stay below `scale * 2^46` in magnitude.
+/// Fixed-point accumulator. Terms must stay below `scale * 2^46` in magnitude. A term beyond
+/// that (or not finite), or a sum that leaves the range, makes the sum lost: its value is then
+/// NaN, also after it is joined with other sums, never a saturated or wrapped number.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExactSum {
     scale: f64,
@@ -10,6 +12,13 @@ pub struct ExactSum {
 }
 
 const FRACTION_BITS: i32 = 80;
+
+/// The accumulator of a lost sum; no sum in range reaches it (terms stay below 2^126 in the
+/// accumulator's units, and the sum is checked).
+const LOST: i128 = i128::MIN;
+
+/// The largest term magnitude in the accumulator's units, 2^126.
+const TERM_LIMIT: f64 = (1u128 << 126) as f64;
 
 impl ExactSum {
     /// An empty sum whose terms are of order `scale` (any positive number; it sets resolution).
@@ -21,7 +30,13 @@ impl ExactSum {
     /// Add one term.
     #[inline]
     pub fn add(&mut self, x: f64) {
-        self.acc = self.acc.wrapping_add(round_to_i128(x / self.scale * 2f64.powi(FRACTION_BITS)));
+        let q = x / self.scale * 2f64.powi(FRACTION_BITS);
+        // Also a NaN: not below the limit.
+        if q.abs() < TERM_LIMIT {
+            self.add_raw(round_to_i128(q));
+        } else {
+            self.acc = LOST;
+        }
     }
 
     /// The accumulated integer, for reduction across ranks.
@@ -29,13 +44,19 @@ impl ExactSum {
         self.acc
     }
 
-    /// Add an integer accumulated elsewhere with the same scale.
+    /// Add an integer accumulated elsewhere with the same scale (lost if either sum is).
     pub fn add_raw(&mut self, raw: i128) {
-        self.acc = self.acc.wrapping_add(raw);
+        self.acc = match self.acc.checked_add(raw) {
+            Some(sum) if self.acc != LOST && raw != LOST => sum,
+            _ => LOST,
+        };
     }
 
-    /// The sum as f64.
+    /// The sum as f64; NaN for a lost sum.
     pub fn value(&self) -> f64 {
+        if self.acc == LOST {
+            return f64::NAN;
+        }
         self.acc as f64 * 2f64.powi(-FRACTION_BITS) * self.scale
     }
 
@@ -134,6 +155,30 @@ mod tests {
         assert_eq!(a.raw(), b.raw());
         let plain: f64 = xs.iter().sum();
         assert!((a.value() - plain).abs() < 1e-12);
+    }
+
+    /// A term beyond the range, a sum that leaves it, and a join with a lost sum each give NaN.
+    #[test]
+    fn a_sum_out_of_range_is_lost_not_wrapped() {
+        let mut big = ExactSum::new(1e-300);
+        big.add(1.0);
+        assert!(big.value().is_nan(), "a term 1e300 times the scale: {}", big.value());
+        let mut many = ExactSum::new(1.0);
+        for _ in 0..3 {
+            many.add(2f64.powi(45));
+        }
+        assert_eq!(many.value(), 3.0 * 2f64.powi(45), "in range");
+        let mut over = ExactSum::new(1.0);
+        (0..3).for_each(|_| over.add(2f64.powi(46).next_down()));
+        over.add(-1.0);
+        assert!(over.value().is_nan(), "the sum left the range: {}", over.value());
+        let mut joined = ExactSum::new(1.0);
+        joined.add(1.0);
+        joined.add_raw(big.raw());
+        assert!(joined.value().is_nan(), "joined with a lost sum: {}", joined.value());
+        let mut nan = ExactSum::new(1.0);
+        nan.add(f64::NAN);
+        assert!(nan.value().is_nan());
     }
 
     /// Terms of order `scale` (here not 1), split between two partial sums as between two

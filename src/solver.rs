@@ -118,6 +118,23 @@ const CELL_ORDER_STEPS: u64 = 10;
 /// Re-cut the strips when the fullest rank holds more than this fraction above the mean.
 pub const REBALANCE_ABOVE: f64 = 0.02;
 
+/// The temperature scale of the exact sums of heat and thermal energy (K): the wall
+/// temperature difference, or where there is none (one isothermal wall, or two at the same
+/// temperature) the largest magnitude of the initial, reference and wall temperatures, and 1 K
+/// in a scene at 0 K throughout. Never zero, so the sums' resolution follows the scene's heat.
+fn temperature_scale(prm: &Params) -> f64 {
+    if prm.delta_t > 0.0 {
+        return prm.delta_t;
+    }
+    let walls = prm.walls.iter().filter_map(|w| w.temperature);
+    let largest = walls.chain([prm.t_init, prm.t_ref]).map(f64::abs).fold(0.0, f64::max);
+    if largest > 0.0 {
+        largest
+    } else {
+        1.0
+    }
+}
+
 impl<D: Domain> Solver<D> {
     /// Set up from this rank's particles, computing the initial rates and time step.
     pub fn new(prm: Params, p: Particles, domain: D) -> anyhow::Result<Self> {
@@ -134,7 +151,7 @@ impl<D: Domain> Solver<D> {
         let pipeline = Pipeline::new(&prm);
         let halo_fields = pipeline.halo_fields(&p);
         let groups = prm.walls.len();
-        let heat_scale = (prm.k * prm.delta_t.max(1e-300)).max(1e-300);
+        let heat_scale = (prm.k * temperature_scale(&prm)).max(1e-300);
         let ke_scale = (prm.rho0 * prm.width * prm.height * prm.velocity_scale.powi(2)).max(1e-300);
         Self {
             window_heat: vec![ExactSum::new(heat_scale); groups],
@@ -227,7 +244,8 @@ impl<D: Domain> Solver<D> {
         let Some(u) = &self.p.energy else { return 0.0 };
         let p = &self.p;
         let mut e = [ExactSum::new(
-            (self.prm.mass * self.prm.cp * self.prm.t_init.abs().max(self.prm.delta_t)).max(1e-300),
+            (self.prm.mass * self.prm.cp * self.prm.t_init.abs().max(temperature_scale(&self.prm)))
+                .max(1e-300),
         )];
         (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).for_each(|i| e[0].add(self.prm.mass * u[i]));
         self.domain.sum_exact(&mut e);

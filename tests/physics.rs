@@ -571,3 +571,40 @@ fn artificial_viscosity_does_not_depend_on_the_unit_of_mass() {
     assert!(largest > 0.0, "the tank never moved");
     assert_eq!(apart, 0.0, "velocities up to {largest:e} m/s differ by up to {apart:e} m/s");
 }
+
+/// The energy budget closes to round-off whatever the temperatures: with one isothermal wall
+/// (no wall temperature difference), with two at the same temperature, and from an initial
+/// temperature of 0 K. The exact sums' scale came from the wall temperature difference and
+/// the initial temperature, about 1e-300 in these scenes, and their sums overflowed without
+/// an error.
+#[test]
+fn the_energy_budget_closes_without_a_wall_temperature_difference() {
+    let one_wall = SLAB.replace(
+        "[walls.right]\n    thermal = \"isothermal\"\n    temperature = 1.0",
+        "[walls.right]",
+    );
+    let same = SLAB.replace("temperature = 2.0", "temperature = 1.0");
+    let from_zero = one_wall.replace("initial_temperature = 1.0", "initial_temperature = 0.0");
+    for (what, text) in
+        [("one isothermal wall", &one_wall), ("two walls at 1 K", &same), ("from 0 K", &from_zero)]
+    {
+        assert_ne!(text, SLAB, "{what}: the scene was changed");
+        let prm = params(text);
+        let mut s = Solver::new(prm, initial_particles(&params(text)), SerialDomain).unwrap();
+        for _ in 0..200 {
+            s.advance().unwrap();
+        }
+        let b = s.energy_budget().expect("a heated scene has an energy budget");
+        let through: f64 = b.heat_through_walls.iter().map(|q| q.abs()).sum();
+        println!("{what}: heat through the walls {through:e}, residual {:e}", b.relative_residual);
+        assert!(b.relative_residual.abs() < 1e-12 || through == 0.0, "{what}: {b:?}");
+        assert!(
+            b.thermal_energy_change.is_finite()
+                && b.heat_through_walls.iter().all(|q| q.is_finite()),
+            "{what}: {b:?}"
+        );
+        if what != "two walls at 1 K" {
+            assert!(through > 0.0, "{what}: no heat came in");
+        }
+    }
+}
