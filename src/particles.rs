@@ -271,14 +271,13 @@ pub struct Particles {
     pub temp: Option<Vec<f64>>,
     /// Shifting direction -A h grad C (1), present with particle shifting.
     pub shift: Option<Vec<Vector>>,
-    /// Conductivity (W/(m K)), present when the case has conductivity regions; set once all
-    /// particles are pushed.
+    /// Conductivity (W/(m K)), present when the case has conductivity regions.
     pub conductivity: Option<Vec<f64>>,
 }
 
 impl Particles {
     /// Empty storage with the optional fields switched on as asked.
-    pub fn new(momentum: bool, thermal: bool, shifting: bool) -> Self {
+    pub fn new(momentum: bool, thermal: bool, shifting: bool, conductivity: bool) -> Self {
         Self {
             vel: momentum.then(Vec::new),
             acc: momentum.then(Vec::new),
@@ -287,6 +286,7 @@ impl Particles {
             energy_rate: thermal.then(Vec::new),
             temp: thermal.then(Vec::new),
             shift: shifting.then(Vec::new),
+            conductivity: conductivity.then(Vec::new),
             ..Default::default()
         }
     }
@@ -449,8 +449,18 @@ impl Particles {
         }
     }
 
-    /// Append one particle with the given base state; the derived fields start at zero.
-    pub fn push(&mut self, gid: u64, kind: Kind, pos: Vector, vel: Vector, energy: f64, temp: f64) {
+    /// Append one particle with the given base state (`conductivity` where the field is
+    /// present); the derived fields start at zero.
+    pub fn push(
+        &mut self,
+        gid: u64,
+        kind: Kind,
+        pos: Vector,
+        vel: Vector,
+        thermal: [f64; 2],
+        conductivity: f64,
+    ) {
+        let [energy, temp] = thermal;
         self.gid.push(gid);
         self.kind.push(kind);
         self.pos.push(pos);
@@ -475,6 +485,9 @@ impl Particles {
         }
         if let Some(s) = &mut self.shift {
             s.push(Vector::zeros());
+        }
+        if let Some(k) = &mut self.conductivity {
+            k.push(conductivity);
         }
     }
 }
@@ -521,20 +534,29 @@ mod tests {
         }
     }
 
+    /// Every field present takes the pushed particle, conductivity too.
+    #[test]
+    fn a_pushed_particle_is_in_every_field() {
+        let mut a = Particles::new(true, true, true, true);
+        a.push(7, 0, Vector::new(0.5, 0.5), Vector::zeros(), [1.0, 1.0], 0.25);
+        assert_eq!(a.conductivity, Some(vec![0.25]), "conductivity");
+    }
+
     #[test]
     fn pack_round_trip_is_bit_exact() {
-        let mut a = Particles::new(true, true, false);
-        a.push(u64::MAX - 3, 2, Vector::new(0.1, -2.5), Vector::new(1e-300, 3.0), 7.0, 0.25);
+        let mut a = Particles::new(true, true, false, true);
+        a.push(u64::MAX - 3, 2, Vector::new(0.1, -2.5), Vector::new(1e-300, 3.0), [7.0, 0.25], 3.5);
         a.n_owned = 1;
         let fields = a.fields();
         let mut buf = Vec::new();
         a.pack(0, &fields, &mut buf);
-        let mut b = Particles::new(true, true, false);
+        let mut b = Particles::new(true, true, false, true);
         b.push_packed(&buf, &fields);
         assert_eq!(b.gid, a.gid);
         assert_eq!(b.kind, a.kind);
         assert_eq!(b.pos, a.pos);
         assert_eq!(b.vel, a.vel);
         assert_eq!(b.temp, a.temp);
+        assert_eq!(b.conductivity, a.conductivity);
     }
 }

@@ -75,15 +75,12 @@ pub fn initial_particles(prm: &Params) -> Particles {
 /// The initial particles at positions where `keep` holds, in global id order: each rank makes
 /// only those of its own strip.
 pub fn initial_particles_where(prm: &Params, keep: impl Fn(&Vector) -> bool) -> Particles {
-    let mut p = Particles::new(prm.flow, prm.thermal, prm.shifting > 0.0);
+    let mut p = Particles::new(prm.flow, prm.thermal, prm.shifting > 0.0, !prm.regions.is_empty());
     lattice(prm, |gid, kind, r, t| {
         if keep(&r) {
-            p.push(gid, kind, r, Vector::zeros(), prm.cp * t, t);
+            p.push(gid, kind, r, Vector::zeros(), [prm.cp * t, t], prm.conductivity_at(&r));
         }
     });
-    if !prm.regions.is_empty() {
-        p.conductivity = Some(p.pos.iter().map(|r| prm.conductivity_at(r)).collect());
-    }
     p.n_owned = p.len();
     p
 }
