@@ -4,7 +4,7 @@ use crate::case::Case;
 use crate::params::Params;
 use crate::physics::timestep;
 use crate::pipeline::Pipeline;
-use crate::setup::initial_particles;
+use crate::setup::particle_counts;
 use std::fmt::Write;
 
 /// Keys neither the file nor a `--set` (`overridden`) gives, which took their default, as
@@ -50,8 +50,7 @@ pub fn unused_keys(prm: &Params, text: &str) -> Vec<String> {
 /// A human-readable description of what the case will run; `text` is the file as written,
 /// `overridden` the keys given with `--set`.
 pub fn describe(case: &Case, prm: &Params, text: &str, overridden: &[String]) -> String {
-    let p = initial_particles(prm);
-    let fluid = p.kind.iter().filter(|&&k| k == crate::particles::FLUID).count();
+    let (fluid, wall) = particle_counts(prm);
     let mut s = String::new();
     let _ = (|| -> std::fmt::Result {
         if !case.title.is_empty() {
@@ -60,12 +59,21 @@ pub fn describe(case: &Case, prm: &Params, text: &str, overridden: &[String]) ->
         writeln!(
             s,
             "particles: {} ({} fluid {} x {}, {} wall in {} layers)",
-            p.len(),
+            fluid + wall,
             fluid,
             prm.nx,
             prm.ny,
-            p.len() - fluid,
+            wall,
             prm.wall_layers
+        )?;
+        writeln!(
+            s,
+            "memory: about {} on one rank, {} a rank on 2, {} a rank on 4 (about {} bytes a particle); this machine has {} available",
+            crate::memory::gigabytes(crate::memory::estimate_per_rank(prm, 1)),
+            crate::memory::gigabytes(crate::memory::estimate_per_rank(prm, 2)),
+            crate::memory::gigabytes(crate::memory::estimate_per_rank(prm, 4)),
+            crate::memory::BYTES_PER_PARTICLE,
+            crate::memory::available().map_or("an unknown amount".into(), crate::memory::gigabytes)
         )?;
         if prm.periodic_y {
             writeln!(s, "periodic along y with period {} m", prm.height)?;

@@ -141,6 +141,9 @@ pub fn run(
             .with_context(|| format!("creating {}", opts.out.display()))?;
     }
     let total = particle_count(&prm) as u64;
+    // Before any particle is made: the ranks on this node must fit in its memory.
+    let local_ranks = comm.split_shared(0).size() as u64;
+    crate::memory::check_fits(&prm, size as u64, local_ranks)?;
     let restart = match opts.restart.as_deref() {
         None => None,
         Some(which) => {

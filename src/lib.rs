@@ -15,6 +15,7 @@ pub mod exact_sum;
 pub mod guards;
 pub mod kernel;
 pub mod math;
+pub mod memory;
 pub mod neighbours;
 pub mod output;
 pub mod params;

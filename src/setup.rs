@@ -52,11 +52,26 @@ fn lattice(prm: &Params, mut visit: impl FnMut(u64, Kind, Vector, f64)) {
     }
 }
 
+/// The numbers of fluid and of wall particles of the case, from the lattice's dimensions
+/// (no particle is made, so any size answers at once): the fluid nx x ny, left and right walls
+/// `wall_layers` columns as tall as the fluid and the bottom and top layers, bottom and top
+/// walls `wall_layers` rows as wide as the fluid.
+pub fn particle_counts(prm: &Params) -> (u64, u64) {
+    let (nx, ny, layers) = (prm.nx as u64, prm.ny as u64, prm.wall_layers as u64);
+    let has = |side: &str| prm.walls.iter().any(|w| w.side == side) as u64;
+    let column = ny + layers * (has("bottom") + has("top"));
+    let wall = prm
+        .walls
+        .iter()
+        .map(|w| layers * if matches!(w.side, "left" | "right") { column } else { nx })
+        .sum();
+    (nx * ny, wall)
+}
+
 /// The number of particles of the case.
 pub fn particle_count(prm: &Params) -> usize {
-    let mut n = 0;
-    lattice(prm, |_, _, _, _| n += 1);
-    n
+    let (fluid, wall) = particle_counts(prm);
+    (fluid + wall) as usize
 }
 
 /// The x coordinate of every initial particle, in global id order (8 bytes a particle, for the

@@ -612,3 +612,49 @@ fn the_accuracy_study_runs_in_quick_mode() {
         );
     }
 }
+
+/// `check` answers at once for any size, with the particle count and the memory a run would
+/// need; a run too large for the machine stops before it makes a particle, naming what it needs
+/// and what the machine has (it was killed by the kernel's out-of-memory killer at 24 GB).
+#[test]
+fn a_case_too_large_is_counted_at_once_and_refused_before_it_allocates() {
+    let out = Command::new("timeout")
+        .args([
+            "10",
+            BIN,
+            "check",
+            &case("cavity_ra1e5_boussinesq.toml"),
+            "--set",
+            "resolution.nx=100000000",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "check took over 10 s or failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("10000000000000000 fluid 100000000 x 100000000")
+            && text.contains("memory: about"),
+        "{text}"
+    );
+    let dir = tmp("too-large");
+    let t0 = std::time::Instant::now();
+    let out = mpirun(
+        2,
+        &[
+            "run",
+            &case("cavity_ra1e5_boussinesq.toml"),
+            "--out",
+            dir.to_str().unwrap(),
+            "--set",
+            "resolution.nx=200000",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("the run needs about") && err.contains("GB available"), "{err}");
+    assert!(t0.elapsed().as_secs() < 30, "refused after {:?}", t0.elapsed());
+}

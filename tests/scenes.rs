@@ -195,3 +195,31 @@ fn the_particles_made_strip_by_strip_are_those_of_the_whole_case() {
         assert_eq!(by_gid.concat(), whole, "{name}");
     }
 }
+
+/// The particle counts from the lattice's dimensions (which `check` and the memory estimate use
+/// without making a particle) are those of the particles made, for every shipped case: walls on
+/// four, two or three sides, periodic along y, regions.
+#[test]
+fn the_counted_particles_are_the_particles_made() {
+    let mut names: Vec<String> = ["cases", "cases/hard"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(format!("{}/{d}", env!("CARGO_MANIFEST_DIR"))).unwrap())
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .map(|p| {
+            p.strip_prefix(format!("{}/cases", env!("CARGO_MANIFEST_DIR")))
+                .unwrap()
+                .display()
+                .to_string()
+        })
+        .collect();
+    names.sort();
+    assert!(names.len() >= 15, "{names:?}");
+    for name in names {
+        let prm = shipped(&name);
+        let p = initial_particles(&prm);
+        let fluid = p.kind.iter().filter(|&&k| k == thermosph::particles::FLUID).count() as u64;
+        let made = (fluid, p.len() as u64 - fluid);
+        assert_eq!(thermosph::setup::particle_counts(&prm), made, "{name}: (fluid, wall)");
+    }
+}
