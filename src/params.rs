@@ -203,18 +203,22 @@ impl Params {
     /// Names of the active physical effects (grouped by physics; the pipeline's order is in
     /// `pipeline::build`).
     pub fn effects(&self) -> Vec<String> {
-        let mut e = Vec::new();
+        // Every scene sums the number density: the pair terms, conduction among them, divide
+        // by it.
+        let mut e = vec!["summation number density".to_string()];
         if self.flow {
-            e.push("summation number density".to_string());
-            let eos = match &self.eos {
-                Some(EquationOfState::Linear { .. }) => "linear equation of state",
-                Some(EquationOfState::Modified { .. }) => "modified thermal equation of state",
-                Some(EquationOfState::ThermalExpansion { .. }) => {
-                    "thermal-expansion equation of state"
-                }
-                None => "",
-            };
-            e.push(eos.into());
+            if let Some(eos) = &self.eos {
+                e.push(
+                    match eos {
+                        EquationOfState::Linear { .. } => "linear equation of state",
+                        EquationOfState::Modified { .. } => "modified thermal equation of state",
+                        EquationOfState::ThermalExpansion { .. } => {
+                            "thermal-expansion equation of state"
+                        }
+                    }
+                    .into(),
+                );
+            }
             e.push("pressure force".into());
             if self.mu > 0.0 {
                 e.push("viscous force".into());

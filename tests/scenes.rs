@@ -223,3 +223,34 @@ fn the_counted_particles_are_the_particles_made() {
         assert_eq!(thermosph::setup::particle_counts(&prm), made, "{name}: (fluid, wall)");
     }
 }
+
+/// What `check` lists as active effects agrees with the stages the pipeline runs, for every
+/// shipped case: the number density is an effect exactly where its stage runs (conduction
+/// needs it too), an equation of state exactly where its stage runs, and no effect is blank.
+#[test]
+fn the_effects_listed_are_the_stages_run() {
+    for name in [
+        "slab_conduction_jump.toml",
+        "cavity_ra1e5_boussinesq.toml",
+        "lid_driven_re100.toml",
+        "hydrostatic_tank.toml",
+        "poiseuille.toml",
+    ] {
+        let prm = shipped(name);
+        let effects = prm.effects();
+        let stages = thermosph::pipeline::Pipeline::new(&prm).names();
+        assert!(effects.iter().all(|e| !e.is_empty()), "{name}: a blank effect in {effects:?}");
+        let listed = |e: &str| effects.iter().any(|x| x.contains(e));
+        let runs = |s: &str| stages.contains(&s);
+        assert_eq!(
+            listed("number density"),
+            runs("number_density"),
+            "{name}: {effects:?} against {stages:?}"
+        );
+        assert_eq!(
+            listed("equation of state"),
+            runs("equation_of_state"),
+            "{name}: {effects:?} against {stages:?}"
+        );
+    }
+}
