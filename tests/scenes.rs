@@ -224,9 +224,10 @@ fn the_counted_particles_are_the_particles_made() {
     }
 }
 
-/// What `check` lists as active effects agrees with the stages the pipeline runs, for every
-/// shipped case: the number density is an effect exactly where its stage runs (conduction
-/// needs it too), an equation of state exactly where its stage runs, and no effect is blank.
+/// What `check` lists as active effects agrees with the stages the pipeline runs, for each kind
+/// of scene (conduction, convection, lid, tank, channel): the number density is an effect
+/// exactly where its stage runs (conduction needs it too), an equation of state exactly where
+/// its stage runs, and no effect is blank.
 #[test]
 fn the_effects_listed_are_the_stages_run() {
     for name in [
