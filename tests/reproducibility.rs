@@ -227,6 +227,11 @@ fn the_periodic_scenes_are_bitwise_identical_on_one_and_three_ranks() {
         &[1, 3],
     );
     assert_identical(&poiseuille, "Poiseuille start-up");
+    // Its kinetic energy is summed at its own scale (it has no buoyancy or wall speed): the sum
+    // once lost its range and read -1.4e-319.
+    let history = summary(&poiseuille[0])["history"].clone();
+    let ke = history.as_array().and_then(|h| h.last()).map(|w| w["kinetic_energy"].clone());
+    assert!(ke.as_ref().and_then(|k| k.as_f64()).is_some_and(|k| k > 0.0), "kinetic energy {ke:?}");
     let slab = on_ranks(
         "slab",
         "slab_conduction_jump.toml",
