@@ -1,9 +1,17 @@
 //! Case files: TOML, every key in SI units, validated with errors that name the key, the value
 //! and the line. `Case` is what the file says; `Params` is everything derived from it.
+//!
+//! The doc comment of each key is its entry in the key reference (`thermosph keys`, written to
+//! docs/cases.md; see `keys`): it gives the unit in parentheses, e.g. "(m)", and an optional
+//! key whose default `params` derives states it as "default ...".
 
 use crate::kernel::KernelKind;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::fmt;
+use std::ops::Range;
+use toml::de::{DeTable, DeValue};
+use toml::Spanned;
 
 /// A case-file error: which key, what value, which line, and why.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,7 +45,7 @@ impl fmt::Display for CaseError {
 impl std::error::Error for CaseError {}
 
 /// The whole case file.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Case {
     /// Free text shown in output.
@@ -66,7 +74,7 @@ pub struct Case {
 
 /// One `[[regions]]` entry: particles that start inside x and y take `conductivity`; a later
 /// region overrides an earlier one where they overlap.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Region {
     /// [x_min, x_max] (m); default unbounded.
@@ -78,7 +86,7 @@ pub struct Region {
 }
 
 /// `[geometry]`: the fluid box [0, width] x [0, height].
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Geometry {
     /// Box width along x (m).
@@ -92,7 +100,7 @@ pub struct Geometry {
 }
 
 /// `[resolution]`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Resolution {
     /// Fluid particles across the width (the spacing is dx = width/nx).
@@ -105,8 +113,10 @@ pub struct Resolution {
     /// Smoothing kernel: "wendland_c2" (default), "cubic_spline", "wendland_c4" (support 2h) or
     /// "quintic_spline" (support 3h).
     #[serde(default = "default_kernel")]
+    #[schemars(schema_with = "kernel_schema")]
     pub kernel: KernelKind,
-    /// Wall particle layers; default enough to fill the kernel support.
+    /// Wall particle layers, at least the kernel support over the spacing; default that
+    /// support over the spacing, rounded up.
     pub wall_layers: Option<usize>,
 }
 
@@ -117,33 +127,51 @@ fn default_kernel() -> KernelKind {
     KernelKind::WendlandC2
 }
 
+/// The kernels a case can name, as it names them.
+fn kernel_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+    use KernelKind::*;
+    // Each kind once; the match stops compiling when a kind is added without listing it.
+    let every = [WendlandC2, CubicSpline, WendlandC4, QuinticSpline].map(|k| match k {
+        WendlandC2 | CubicSpline | WendlandC4 | QuinticSpline => k,
+    });
+    let names: Vec<_> = every.iter().filter_map(|k| serde_json::to_value(k).ok()).collect();
+    schemars::json_schema!({ "type": "string", "enum": names })
+}
+
 /// `[fluid]`: either all of viscosity, conductivity and expansion, or rayleigh and prandtl plus
 /// exactly one of viscosity or expansion (with gravity, the wall temperature difference and the
 /// length scale as reference scales).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Fluid {
     /// Reference density rho0 (kg/m^3).
     pub density: f64,
-    /// Specific heat capacity c_p (J/(kg K)); needed with `[thermal]`.
+    /// Specific heat capacity c_p (J/(kg K)); default none: needed with `[thermal]`, unused
+    /// without it.
     pub heat_capacity: Option<f64>,
-    /// Dynamic viscosity mu (Pa s).
+    /// Dynamic viscosity mu (Pa s); default 0 (inviscid: no viscous force), or with `rayleigh` and
+    /// `prandtl` the one they give with `expansion`.
     pub viscosity: Option<f64>,
-    /// Thermal conductivity k (W/(m K)).
+    /// Thermal conductivity k (W/(m K)) of the fluid and the walls outside every region; default
+    /// with `rayleigh` and `prandtl` rho0 c_p nu/Pr (then it must not be given), else none:
+    /// needed with `[thermal]`.
     pub conductivity: Option<f64>,
     /// Thermal expansion coefficient beta (1/K), used by Boussinesq buoyancy and the
-    /// thermal-expansion equation of state.
+    /// thermal-expansion equation of state; default 0, or with `rayleigh` and `prandtl` the one
+    /// they give with `viscosity`.
     pub expansion: Option<f64>,
-    /// Rayleigh number g beta dT L^3/(nu a).
+    /// Rayleigh number g beta dT L^3/(nu a), dT the difference of the isothermal walls and L
+    /// `length_scale`; with `prandtl` in place of `conductivity` and one of `viscosity` or
+    /// `expansion`; default none (the properties given directly).
     pub rayleigh: Option<f64>,
-    /// Prandtl number nu/a.
+    /// Prandtl number nu/a, with `rayleigh`; default none.
     pub prandtl: Option<f64>,
-    /// Length scale L of Ra and Nu (m); default the box width.
+    /// Length scale L of Ra and Nu (m); default `geometry.width`.
     pub length_scale: Option<f64>,
 }
 
 /// `[walls]`: one entry per side.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Walls {
     /// x = 0 (includes the corners below and above it).
@@ -157,7 +185,7 @@ pub struct Walls {
 }
 
 /// Thermal condition of a wall.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum WallThermal {
     /// Zero heat flux: no net conduction between fluid and this wall (wall particles at the
@@ -168,16 +196,17 @@ pub enum WallThermal {
 }
 
 /// One wall: no-slip, at rest or sliding along itself.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Wall {
     /// "adiabatic" (default) or "isothermal".
     #[serde(default = "default_wall_thermal")]
     pub thermal: WallThermal,
-    /// Wall temperature (K), for isothermal walls.
+    /// Wall temperature (K); default none: needed on an isothermal wall, rejected on an
+    /// adiabatic one.
     pub temperature: Option<f64>,
     /// Velocity [u, v] of the wall surface (m/s), tangential to it (a moving lid); the wall
-    /// particles stay in place. Default at rest.
+    /// particles stay in place; default [0, 0] (at rest).
     pub velocity: Option<Vec<f64>>,
 }
 
@@ -186,12 +215,13 @@ fn default_wall_thermal() -> WallThermal {
 }
 
 /// `[thermal]`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Thermal {
     /// Initial fluid temperature (K).
     pub initial_temperature: f64,
-    /// Reference temperature T0 of buoyancy and the modified EOS (K); default the initial one.
+    /// Reference temperature T0 of buoyancy and the modified EOS (K); default
+    /// `initial_temperature`.
     pub reference_temperature: Option<f64>,
     /// Adiabatic walls in the conduction sum: "average" (default; wall particles carry the
     /// conduction-weighted fluid temperature) or "mirror" (mirror images of the fluid instead).
@@ -200,7 +230,7 @@ pub struct Thermal {
 }
 
 /// How adiabatic walls enter heat conduction.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum AdiabaticWalls {
     /// Wall particles at the conduction-weighted average of the fluid next to them.
@@ -211,7 +241,7 @@ pub enum AdiabaticWalls {
 }
 
 /// How heat drives flow.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Buoyancy {
     /// Body force -beta (T - T0) g, gravity itself absorbed in the pressure (eq. 16).
@@ -226,7 +256,7 @@ pub enum Buoyancy {
 }
 
 /// `[flow]`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Flow {
     /// Gravitational acceleration magnitude along -y (m/s^2).
@@ -234,11 +264,13 @@ pub struct Flow {
     pub gravity: f64,
     /// "boussinesq", "modified_eos", "thermal_expansion" or "none".
     pub buoyancy: Buoyancy,
-    /// Tuning parameter beta_eos of the modified EOS (1/K).
+    /// Tuning parameter beta_eos of the modified EOS (1/K); default none: needed with
+    /// `buoyancy = "modified_eos"`, rejected with "boussinesq" and "thermal_expansion".
     pub eos_beta: Option<f64>,
     /// Artificial sound speed c0 (m/s); default 10 x the larger of 0.3 sqrt(g beta dT L) and
-    /// the fastest wall speed, and when gravity is applied at least 10 sqrt(g H) (hydrostatic
-    /// compression g H/c0^2 = 0.01), or sqrt(5 g H) (0.2) with `subtract_hydrostatic`.
+    /// the fastest wall speed, and when gravity is applied (buoyancy not "boussinesq") at least
+    /// 10 sqrt(g H) (hydrostatic compression g H/c0^2 = 0.01), or sqrt(5 g H) (0.2) with
+    /// `subtract_hydrostatic`.
     pub sound_speed: Option<f64>,
     /// Background pressure p_b as a fraction of rho0 c0^2 (default 0).
     #[serde(default)]
@@ -262,19 +294,22 @@ pub struct Flow {
 }
 
 /// `[run]`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Run {
-    /// Simulated end time (s); default two diffusion times 2 L^2/a (or 100 L/U without heat).
+    /// Simulated end time (s); default two diffusion times 2 L^2/a, or without heat conduction
+    /// 100 L/U, U the larger of the buoyancy velocity sqrt(g beta dT L) and the fastest wall speed.
     pub end_time: Option<f64>,
-    /// Step limit.
+    /// Step limit (`run --max-steps` overrides it); default none: until `end_time` or steady
+    /// state.
     pub max_steps: Option<u64>,
     /// Simulated time between snapshots (s); default end_time/20.
     pub output_interval: Option<f64>,
     /// Stop once steady (default true).
     #[serde(default = "yes")]
     pub stop_at_steady: bool,
-    /// Averaging window of the steady test (s); default 0.1 L^2/a.
+    /// Averaging window of the steady test (s); default the smaller of 0.1 L^2/a and
+    /// end_time/10.
     pub steady_window: Option<f64>,
     /// Largest relative change of window-averaged Nu and kinetic energy between consecutive
     /// windows, over the last three windows, for steady state (default 5e-3).
@@ -284,7 +319,7 @@ pub struct Run {
     #[serde(default = "default_balance_tolerance")]
     pub balance_tolerance: f64,
     /// A fixed time step (s) instead of the adaptive one; rejected above the stability limits
-    /// at rest, and the run stops if the force limit falls below it.
+    /// at rest, and the run stops if the force limit falls below it; default none (adaptive).
     pub time_step: Option<f64>,
     /// Floor of the time step (s); default 1e-3 of the stability limit at rest. A run whose
     /// step falls below it stops.
@@ -341,138 +376,186 @@ impl Default for Run {
     }
 }
 
-/// The 1-based line where dotted `key` is set in `text`, if it is written there.
-pub fn line_of(text: &str, key: &str) -> Option<usize> {
-    // An entry of an array of tables, `name[i].leaf`: the leaf after the (i+1)-th `[[name]]`.
-    if let Some((name, rest)) = key.split_once('[') {
-        let (index, leaf) = rest.split_once("].")?;
-        let index: usize = index.parse().ok()?;
-        let header = format!("[[{name}]]");
-        let (mut count, mut inside) = (0usize, false);
-        for (n, raw) in text.lines().enumerate() {
-            let line = raw.split('#').next().unwrap_or("").trim();
-            if line.starts_with('[') {
-                inside = line == header;
-                count += usize::from(inside);
-                continue;
-            }
-            if inside
-                && count == index + 1
-                && line.split_once('=').is_some_and(|(k, _)| k.trim() == leaf)
-            {
-                return Some(n + 1);
-            }
-        }
-        return None;
-    }
-    let (table, leaf) = match key.rsplit_once('.') {
-        Some((t, l)) => (t, l),
-        None => ("", key),
-    };
-    let mut current = String::new();
-    let mut header_line = None;
-    for (n, raw) in text.lines().enumerate() {
-        let line = raw.split('#').next().unwrap_or("").trim();
-        if line.starts_with('[') && line.ends_with(']') {
-            current = line.trim_matches(|c| c == '[' || c == ']').trim().to_string();
-            if current == key {
-                header_line = Some(n + 1);
-            }
-            continue;
-        }
-        if let Some((k, _)) = line.split_once('=') {
-            let k = k.trim();
-            let full = if current.is_empty() { k.to_string() } else { format!("{current}.{k}") };
-            if full == key || (current == table && k == leaf) {
-                return Some(n + 1);
-            }
-        }
-    }
-    header_line
+/// One key of a case file where the TOML parser found it.
+struct Entry {
+    /// Dotted key; an element of an array of tables is `name[i]`.
+    key: String,
+    /// 1-based line of the key (of its header for a table from one, of its start for an
+    /// element of an array of tables).
+    line: usize,
+    /// Bytes from the key to the end of its value.
+    extent: Range<usize>,
+    /// Bytes of the value (of the header for a table from one).
+    value_span: Range<usize>,
+    /// The value as written, on one line; empty for a table.
+    value: String,
+    /// A table (from a header, inline, by a dotted key, or an element of an array of tables).
+    table: bool,
 }
 
-/// The dotted key and value written on 1-based `line` of `text`, if it holds `key = value`.
-fn key_at(text: &str, line: usize) -> Option<(String, String)> {
-    let mut table = String::new();
-    for (n, raw) in text.lines().enumerate() {
-        let l = raw.split('#').next().unwrap_or("").trim();
-        if l.starts_with('[') && l.ends_with(']') {
-            table = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
-        } else if n + 1 == line {
-            let (k, v) = l.split_once('=')?;
-            let k = k.trim();
-            let key = if table.is_empty() { k.to_string() } else { format!("{table}.{k}") };
-            return Some((key, v.trim().to_string()));
-        }
-    }
-    None
+/// The 1-based line of byte `at` of `text`.
+fn line_at(text: &str, at: usize) -> usize {
+    text.as_bytes()[..at.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1
 }
 
-/// Every key and table header of `text`: (1-based line, dotted key, value as written; empty
-/// for a header).
-fn entries(text: &str) -> Vec<(usize, String, String)> {
-    let mut table = String::new();
+/// Every key and table of `text` in the order written, with the spans the TOML parser gives
+/// them (a file with a syntax error: what the parser recovered).
+fn entries(text: &str) -> Vec<Entry> {
+    let (doc, _) = DeTable::parse_recoverable(text);
     let mut out = Vec::new();
-    for (n, raw) in text.lines().enumerate() {
-        let l = raw.split('#').next().unwrap_or("").trim();
-        if l.starts_with('[') && l.ends_with(']') {
-            table = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
-            out.push((n + 1, table.clone(), String::new()));
-        } else if let Some((k, v)) = l.split_once('=') {
-            let k = k.trim();
-            let key = if table.is_empty() { k.to_string() } else { format!("{table}.{k}") };
-            out.push((n + 1, key, v.trim().to_string()));
-        }
-    }
+    collect(text, "", doc.get_ref(), &mut out);
+    out.sort_by_key(|e| (e.extent.start, e.key.len()));
     out
 }
 
-/// Locate a deserialisation error. The parser points at the table for an unknown, missing or
-/// duplicate key; name the key itself and, where it is written, its line and value.
+/// The entries of `table`, whose keys are `prefix` + their own, and of everything inside.
+fn collect(text: &str, prefix: &str, table: &DeTable<'_>, out: &mut Vec<Entry>) {
+    for (k, v) in table.iter() {
+        push(text, format!("{prefix}{}", k.get_ref()), Some(k.span()), v, out);
+    }
+}
+
+/// The entry of `key` (written at `key_span`, if it has a key of its own) and those inside it.
+fn push(
+    text: &str,
+    key: String,
+    key_span: Option<Range<usize>>,
+    v: &Spanned<DeValue<'_>>,
+    out: &mut Vec<Entry>,
+) {
+    let vs = v.span();
+    let ks = key_span.unwrap_or_else(|| vs.clone());
+    let extent = ks.start.min(vs.start)..ks.end.max(vs.end);
+    let line = line_at(text, ks.start);
+    let tables = match v.get_ref() {
+        DeValue::Array(a) if !a.is_empty() && a.iter().all(|e| e.get_ref().is_table()) => Some(a),
+        _ => None,
+    };
+    let table = v.get_ref().is_table();
+    let value = match text.get(vs.clone()) {
+        _ if table || tables.is_some() => String::new(),
+        Some(raw) if !raw.contains('\n') => raw.trim().to_string(),
+        _ => shown(v.get_ref()),
+    };
+    out.push(Entry { key: key.clone(), line, extent, value_span: vs, value, table });
+    match v.get_ref() {
+        DeValue::Table(t) => collect(text, &format!("{key}."), t, out),
+        _ => {
+            for (i, e) in tables.into_iter().flatten().enumerate() {
+                push(text, format!("{key}[{i}]"), None, e, out);
+            }
+        }
+    }
+}
+
+/// A value on one line, numbers as written.
+fn shown(v: &DeValue<'_>) -> String {
+    match v {
+        DeValue::String(s) => toml::Value::String(s.to_string()).to_string(),
+        DeValue::Integer(i) => i.as_str().to_string(),
+        DeValue::Float(x) => x.as_str().to_string(),
+        DeValue::Boolean(b) => b.to_string(),
+        DeValue::Datetime(d) => d.to_string(),
+        DeValue::Array(a) => {
+            let items: Vec<String> = a.iter().map(|e| shown(e.get_ref())).collect();
+            format!("[{}]", items.join(", "))
+        }
+        DeValue::Table(t) => {
+            let mut items: Vec<_> = t.iter().collect();
+            items.sort_by_key(|(k, _)| k.span().start);
+            let items: Vec<String> = items
+                .iter()
+                .map(|(k, v)| format!("{} = {}", k.get_ref(), shown(v.get_ref())))
+                .collect();
+            format!("{{ {} }}", items.join(", "))
+        }
+    }
+}
+
+/// The 1-based line where dotted `key` is set in `text`, if it is written there (a table: its
+/// header; an entry of an array of tables: `name[i].leaf`).
+pub fn line_of(text: &str, key: &str) -> Option<usize> {
+    entries(text).into_iter().find(|e| e.key == key).map(|e| e.line)
+}
+
+/// Locate a deserialisation error. The parser points at the key for an unknown or duplicate key,
+/// at the table for a missing one and at the value for a bad one; name the dotted key and, where
+/// it is written, its line and value.
 fn locate(text: &str, e: &toml::de::Error) -> CaseError {
     let message = e.message().to_string();
-    let line = e.span().map(|s| text[..s.start].matches('\n').count() + 1);
-    let (key, value) = line.and_then(|l| key_at(text, l)).unwrap_or_default();
+    let Some(span) = e.span() else {
+        return CaseError { key: String::new(), value: String::new(), line: None, message };
+    };
     let all = entries(text);
+    let at = span.start;
     let quoted = |prefix: &str| {
         message.strip_prefix(prefix).and_then(|m| m.split('`').next()).map(str::to_string)
     };
-    let table_of = |k: &str| k.rsplit_once('.').map_or(String::new(), |(t, _)| t.to_string());
-    let at = line.unwrap_or(1);
-    if let Some(field) = quoted("unknown field `") {
-        // The first entry at or after the reported line whose last part is the field.
-        if let Some((l, k, v)) =
-            all.iter().find(|(l, k, _)| *l >= at && k.rsplit('.').next() == Some(field.as_str()))
-        {
-            return CaseError { key: k.clone(), value: v.clone(), line: Some(*l), message };
-        }
-    }
     if let Some(field) = quoted("missing field `") {
-        // The table the parser was in: the header at or before the reported line.
-        let table = all
-            .iter()
-            .rfind(|(l, _, v)| *l <= at.max(1) + 1 && v.is_empty())
-            .map(|(_, k, _)| k.clone())
-            .unwrap_or_default();
-        let header = all.iter().find(|(_, k, v)| *k == table && v.is_empty()).map(|(l, _, _)| *l);
-        let key = if table.is_empty() { field } else { format!("{table}.{field}") };
+        // The table the parser was in; none: the top level.
+        let table = all.iter().find(|t| t.table && t.value_span == span);
+        let key = table.map_or(field.clone(), |t| format!("{}.{field}", t.key));
         return CaseError {
             key,
             value: String::new(),
-            line: header,
+            line: table.map(|t| t.line),
             message: format!("{message} (required)"),
         };
     }
     if message.starts_with("duplicate key") {
-        // The second time the key is written.
-        let table = table_of(&key);
-        if let Some((l, k, v)) =
-            all.iter().filter(|(_, k, v)| !v.is_empty() && table_of(k) == table && *k == key).nth(1)
-        {
-            return CaseError { key: k.clone(), value: v.clone(), line: Some(*l), message };
-        }
+        // The parser keeps the first; read the second from where it starts.
+        let rest = &text[at.min(text.len())..];
+        let name = text.get(span.clone()).unwrap_or_default();
+        let value = entries(rest)
+            .into_iter()
+            .find(|x| x.extent.start == 0 && !x.table)
+            .map(|x| x.value)
+            .unwrap_or_default();
+        let key = match enclosing_table(text, &all, at) {
+            Some(t) => format!("{}.{name}", t.key),
+            None => name.to_string(),
+        };
+        return CaseError { key, value, line: Some(line_at(text, at)), message };
     }
-    CaseError { key, value, line, message }
+    // The innermost entry the error points into; in a file that is not valid TOML, whose
+    // tables the parser recovered only in part, the value the error lies in.
+    let syntax = DeTable::parse(text).is_err();
+    let inner = all
+        .iter()
+        .filter(|x| {
+            let around = if syntax { &x.value_span } else { &x.extent };
+            (!syntax || !x.table) && around.start <= at && at < around.end.max(around.start + 1)
+        })
+        .min_by_key(|x| (x.extent.len(), std::cmp::Reverse(x.key.len())));
+    match inner {
+        Some(x) => {
+            CaseError { key: x.key.clone(), value: x.value.clone(), line: Some(x.line), message }
+        }
+        None => CaseError {
+            key: String::new(),
+            value: String::new(),
+            line: Some(line_at(text, at)),
+            message,
+        },
+    }
+}
+
+/// The table whose body holds byte `at`: the innermost inline table around it, else the last
+/// table header before it; `None` at the top level.
+fn enclosing_table<'a>(text: &str, all: &'a [Entry], at: usize) -> Option<&'a Entry> {
+    let inline = all
+        .iter()
+        .filter(|t| t.table && t.value_span.start < at && at < t.value_span.end)
+        .min_by_key(|t| t.value_span.len());
+    inline.or_else(|| {
+        all.iter()
+            .filter(|t| {
+                t.table
+                    && t.value_span.end <= at
+                    && text.get(t.value_span.clone()).is_some_and(|h| h.starts_with('['))
+            })
+            .max_by_key(|t| (t.value_span.start, t.key.len()))
+    })
 }
 
 /// Parse `text`, apply `--set key=value` overrides, and deserialise.

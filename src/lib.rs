@@ -14,6 +14,7 @@ pub mod driver;
 pub mod exact_sum;
 pub mod guards;
 pub mod kernel;
+pub mod keys;
 pub mod math;
 pub mod memory;
 pub mod neighbours;

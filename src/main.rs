@@ -47,6 +47,13 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Print the reference of every case key (type, unit, default, meaning) in Markdown, as in
+    /// docs/cases.md.
+    Keys {
+        /// Print the JSON Schema of a case file instead (for editors that validate TOML).
+        #[arg(long)]
+        schema: bool,
+    },
 }
 
 /// The keys of `--set key=value` overrides.
@@ -93,6 +100,22 @@ fn map_large_buffers_alone() {
 fn main() {
     let cli = Cli::parse();
     match cli.command {
+        Command::Keys { schema } => {
+            let text = if schema {
+                serde_json::to_string_pretty(&thermosph::keys::schema())
+                    .map(|json| json + "\n")
+                    .map_err(|e| e.to_string())
+            } else {
+                thermosph::keys::reference()
+            };
+            match text {
+                Ok(text) => print!("{text}"),
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    std::process::exit(2);
+                }
+            }
+        }
         Command::Check { case, sets } => {
             match thermosph::simd::init().and_then(|isa| Ok((isa, load(&case, &sets)?))) {
                 Ok((isa, (c, prm, _, text))) => {

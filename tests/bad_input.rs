@@ -378,3 +378,115 @@ fn an_error_on_one_rank_ends_the_whole_job() {
     assert!(err.contains("rank 0") && err.contains("summary.json"), "{err}");
     assert!(t0.elapsed().as_secs() < 60);
 }
+
+/// A case whose title, a string, holds a `#` and lines that read like a table header and keys,
+/// and whose regions are a multi-line array of inline tables, all before the bad key.
+const TRICKY: &str = r#"title = """Two-layer slab #2, notes:
+[resolution]
+nx = 40 is the reference
+[[regions]]
+conductivity = 1.0 on the left"""
+regions = [
+  { x = [0.5, 2.0], conductivity = 0.01 },
+  { x = [0.75, 2.0], conductivity = 0.001 }, # the outer quarter
+]
+
+[geometry]
+width = 1.0
+height = 0.15
+periodic_y = true
+
+[resolution]
+nx = 40
+
+[fluid]
+density = 1.0
+heat_capacity = 1.0
+conductivity = 1.0
+
+[walls.left]
+thermal = "isothermal"
+temperature = 1.0
+
+[walls.right]
+thermal = "isothermal"
+temperature = 0.0
+
+[thermal]
+initial_temperature = 0.0
+
+[run]
+end_time = 1.0
+"#;
+
+/// Errors in `TRICKY` name the line the TOML parser places the key on, not one a line scanner
+/// finds inside the string, and name the key inside the multi-line array: (what, text to
+/// replace, replacement whose line marked `# bad` holds the key, key, value as reported).
+#[test]
+fn errors_name_the_right_line_past_strings_with_hash_and_multi_line_arrays() {
+    let dir = tmp("bad-input-tricky");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("tricky.toml");
+    std::fs::write(&path, TRICKY).unwrap();
+    let out = run(&["check", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let cases: &[(&str, &str, &str, &str, &str)] = &[
+        (
+            "bad value in a multi-line array of inline tables",
+            "conductivity = 0.001 }, # the outer quarter",
+            "conductivity = -0.001 }, # bad",
+            "regions[1].conductivity",
+            "-0.001",
+        ),
+        (
+            "bad value after a string holding `nx = `",
+            "nx = 40\n",
+            "nx = 1 # bad\n",
+            "resolution.nx",
+            "1",
+        ),
+        (
+            "wrong type inside a multi-line array",
+            "{ x = [0.5, 2.0],",
+            "{ x = [ # bad\n    0.5,\n    \"two\",\n  ],",
+            "regions[0].x",
+            "[0.5, \"two\"]",
+        ),
+        (
+            "a `#` inside the bad string",
+            "nx = 40\n",
+            "nx = 40\nkernel = \"wendland#c2\" # bad\n",
+            "resolution.kernel",
+            "\"wendland#c2\"",
+        ),
+        (
+            "unknown key after the multi-line array",
+            "conductivity = 1.0\n\n",
+            "conductivty = 1.0 # bad\n\n",
+            "fluid.conductivty",
+            "1.0",
+        ),
+        (
+            "duplicate key after the multi-line array",
+            "density = 1.0\n",
+            "density = 1.0\ndensity = 2.0 # bad\n",
+            "fluid.density",
+            "2.0",
+        ),
+    ];
+    let mut failures = Vec::new();
+    for (k, (what, from, to, key, value)) in cases.iter().enumerate() {
+        assert!(TRICKY.matches(from).count() == 1, "{what}: {from:?} not once in the case");
+        let bad = TRICKY.replacen(from, to, 1);
+        let at = bad.lines().position(|l| l.trim_end().ends_with("# bad")).unwrap() + 1;
+        let path = dir.join(format!("tricky_{k}.toml"));
+        std::fs::write(&path, &bad).unwrap();
+        let out = run(&["check", path.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        let want = format!("line {at}: key `{key}` = {value}: ");
+        if out.status.success() || !err.contains(&want) {
+            failures.push(format!("{what}: expected {want:?} in {err}"));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
