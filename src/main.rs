@@ -56,19 +56,12 @@ enum Command {
     },
 }
 
-/// The keys of `--set key=value` overrides.
-fn set_keys(sets: &[String]) -> Vec<String> {
-    sets.iter().filter_map(|s| s.split_once('=').map(|(k, _)| k.trim().to_string())).collect()
-}
-
 /// The case as parsed, its parameters, its effective TOML (overrides applied) and the file text.
 fn load(path: &PathBuf, sets: &[String]) -> Result<(case::Case, params::Params, String, String)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let keys = set_keys(sets);
-    let c = case::parse(&text, sets).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    let prm =
-        params::derive(&c, &text, &keys).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let (c, prm) =
+        params::load(&text, sets).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let effective = toml::to_string(&c).context("serialising the case")?;
     Ok((c, prm, effective, text))
 }
@@ -119,7 +112,10 @@ fn main() {
         Command::Check { case, sets } => {
             match thermosph::simd::init().and_then(|isa| Ok((isa, load(&case, &sets)?))) {
                 Ok((isa, (c, prm, _, text))) => {
-                    print!("{}", thermosph::check::describe(&c, &prm, &text, &set_keys(&sets)));
+                    print!(
+                        "{}",
+                        thermosph::check::describe(&c, &prm, &text, &params::set_keys(&sets))
+                    );
                     println!("instruction set on this machine: {} (of the search and pair terms; THERMOSPH_SIMD picks a less capable one)", isa.name());
                 }
                 Err(e) => {

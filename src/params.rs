@@ -256,6 +256,21 @@ pub const RAYLEIGH_MAX: f64 = 1e10;
 /// Prandtl numbers a case may ask for.
 pub const PRANDTL_RANGE: (f64, f64) = (1e-3, 1e4);
 
+/// The keys of `--set key=value` overrides.
+pub fn set_keys(sets: &[String]) -> Vec<String> {
+    sets.iter().filter_map(|s| s.split_once('=').map(|(k, _)| k.trim().to_string())).collect()
+}
+
+/// The one way from a case file's text and its `--set key=value` overrides to the case and its
+/// parameters, used by the program and by every test: parsed with the overrides applied, then
+/// derived and validated, an error naming the key, the value and the line (none for a key
+/// given with `--set`).
+pub fn load(text: &str, sets: &[String]) -> Result<(Case, Params), CaseError> {
+    let case = crate::case::parse(text, sets)?;
+    let prm = derive(&case, text, &set_keys(sets))?;
+    Ok((case, prm))
+}
+
 /// Derive and validate. `text` is the file as written (for line numbers); `overridden` the keys
 /// given with `--set`.
 pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, CaseError> {

@@ -477,12 +477,7 @@ fn summary_centre_lines_are_those_of_all_fluid_particles() {
     let name = "lid_driven_re100.toml";
     let sets = ["resolution.nx=24".to_string()];
     let text = std::fs::read_to_string(case(name)).unwrap();
-    let prm = thermosph::params::derive(
-        &thermosph::case::parse(&text, &sets).unwrap(),
-        &text,
-        &["resolution.nx".to_string()],
-    )
-    .unwrap();
+    let (_, prm) = thermosph::params::load(&text, &sets).unwrap();
     assert_eq!(
         prm.kernel,
         thermosph::kernel::KernelKind::WendlandC2,

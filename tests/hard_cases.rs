@@ -8,7 +8,6 @@
 //! the steady peak, and the kinetic energy 0.2-0.8 of the bound.) `scripts/hard_cases.py` runs
 //! them at full length and checks the heat balance at steady state.
 
-use thermosph::case;
 use thermosph::domain::SerialDomain;
 use thermosph::params;
 use thermosph::particles::FLUID;
@@ -30,8 +29,7 @@ fn hold(case: &str, overrides: &[&str], steps: u64, peak: f64) -> (f64, f64) {
     let text =
         std::fs::read_to_string(format!("{}/cases/{case}", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    let c = case::parse(&text, &sets).expect("case parses");
-    let prm = params::derive(&c, &text, &[]).expect("case is valid");
+    let (_, prm) = params::load(&text, &sets).expect("case is valid");
     let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
     let fluid = |s: &Solver<SerialDomain>| -> Vec<usize> {
         (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect()

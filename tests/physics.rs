@@ -1,7 +1,6 @@
 //! Physics through the library on one process (`SerialDomain`): conservation to round-off and
 //! the 1-D steady conduction profile.
 
-use thermosph::case;
 use thermosph::domain::SerialDomain;
 use thermosph::kernel::{Kernel, WendlandC2};
 use thermosph::math::Vector;
@@ -11,8 +10,7 @@ use thermosph::setup::initial_particles;
 use thermosph::solver::Solver;
 
 fn params(text: &str) -> Params {
-    let c = case::parse(text, &[]).expect("case parses");
-    params::derive(&c, text, &[]).expect("case is valid")
+    params::load(text, &[]).expect("case is valid").1
 }
 
 /// A pseudo-random number in [-1, 1) from an integer (no dependency on a generator crate).
@@ -355,8 +353,7 @@ fn hydrostatic_tank(split: bool) -> (f64, f64) {
         "run.end_time=5.0".into(),
         format!("flow.subtract_hydrostatic={split}"),
     ];
-    let c = case::parse(&text, &sets).expect("case parses");
-    let prm = params::derive(&c, &text, &[]).expect("case is valid");
+    let (_, prm) = params::load(&text, &sets).expect("case is valid");
     let start = initial_particles(&prm);
     let mut s = Solver::new(prm.clone(), start.clone(), SerialDomain).unwrap();
     let fluid: Vec<usize> = (0..s.p.n_owned).filter(|&i| s.p.kind[i] == FLUID).collect();
@@ -394,12 +391,7 @@ fn disordered_cavity() -> (Params, Particles) {
     ))
     .unwrap();
     let overrides = vec!["resolution.nx=16".to_string()];
-    let prm = params::derive(
-        &case::parse(&text, &overrides).unwrap(),
-        &text,
-        &["resolution.nx".to_string()],
-    )
-    .unwrap();
+    let (_, prm) = params::load(&text, &overrides).unwrap();
     let mut p = initial_particles(&prm);
     for i in 0..p.len() {
         if p.kind[i] == FLUID {
@@ -556,8 +548,7 @@ fn artificial_viscosity_does_not_depend_on_the_unit_of_mass() {
     .unwrap();
     let run = |density: f64| {
         let sets = ["resolution.nx=20".to_string(), format!("fluid.density={density}")];
-        let c = case::parse(&text, &sets).expect("case parses");
-        let prm = params::derive(&c, &text, &[]).expect("case is valid");
+        let (_, prm) = params::load(&text, &sets).expect("case is valid");
         assert!(prm.artificial_viscosity > 0.0, "the tank has artificial viscosity");
         let mut s = Solver::new(prm.clone(), initial_particles(&prm), SerialDomain).unwrap();
         while s.step < 400 {

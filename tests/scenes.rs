@@ -1,7 +1,6 @@
 //! Scenes pay only for the effects they name: the pipeline holds exactly those stages, and the
 //! fields and halo traffic of the others do not exist.
 
-use thermosph::case;
 use thermosph::domain::SerialDomain;
 use thermosph::params::{self, Params};
 use thermosph::setup::{initial_particles, initial_particles_where};
@@ -10,8 +9,7 @@ use thermosph::solver::Solver;
 fn shipped(name: &str) -> Params {
     let text =
         std::fs::read_to_string(format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let c = case::parse(&text, &[]).expect("case parses");
-    params::derive(&c, &text, &[]).expect("case is valid")
+    params::load(&text, &[]).expect("case is valid").1
 }
 
 /// Pure conduction: no momentum stage, no pressure or acceleration field, and the particles stay

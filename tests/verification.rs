@@ -1,7 +1,6 @@
 //! Verification scenes with exact answers, each holding only the effects it needs, run under
 //! refinement: L2 errors and their observed convergence order.
 
-use thermosph::case;
 use thermosph::domain::SerialDomain;
 use thermosph::kernel::{Kernel, WendlandC2};
 use thermosph::math::Vector;
@@ -14,10 +13,7 @@ use thermosph::solver::Solver;
 fn shipped(name: &str, overrides: &[String]) -> Params {
     let text =
         std::fs::read_to_string(format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let c = case::parse(&text, overrides).expect("case parses");
-    let keys: Vec<String> =
-        overrides.iter().map(|o| o.split('=').next().unwrap().to_string()).collect();
-    params::derive(&c, &text, &keys).expect("case is valid")
+    params::load(&text, overrides).expect("case is valid").1
 }
 
 /// Run the scene from its initial state, landing exactly on each of `times`, and return there

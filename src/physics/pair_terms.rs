@@ -672,8 +672,7 @@ mod tests {
     /// sets of the five terms, on jittered particles with random velocities and temperatures.
     #[test]
     fn sum_rows_sums_what_the_general_row_sums_for_every_term_set() {
-        let c = crate::case::parse(EVERY_TERM, &[]).expect("case parses");
-        let prm = crate::params::derive(&c, EVERY_TERM, &[]).expect("case is valid");
+        let (_, prm) = crate::params::load(EVERY_TERM, &[]).expect("case is valid");
         let mut p = crate::setup::initial_particles(&prm);
         for i in 0..p.len() {
             if p.kind[i] == FLUID {
