@@ -396,7 +396,7 @@ fn centre_lines(prm: &Params, gathered: &[f64]) -> (CentreLineMaxima, Option<Lid
     let moving: Vec<_> = prm.walls.iter().filter(|w| w.velocity.norm() > 0.0).collect();
     let lid = match moving.as_slice() {
         [top]
-            if top.side == "top"
+            if top.side == crate::params::Side::Top
                 && top.velocity.x > 0.0
                 && !prm.thermal
                 && prm.width == prm.height

@@ -7,14 +7,60 @@ use crate::math::Vector;
 use crate::physics::{BodyForce, EquationOfState, Hydrostatic};
 use serde::Serialize;
 
-/// The four sides a wall group can stand on.
-pub const SIDES: [&str; 4] = ["left", "right", "bottom", "top"];
+/// A side of the box a wall can stand on: the low or the high end of an axis (x: left and
+/// right, y: bottom and top; a third axis adds two more).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    /// x = 0.
+    Left,
+    /// x = width.
+    Right,
+    /// y = 0.
+    Bottom,
+    /// y = height.
+    Top,
+}
+
+impl Side {
+    /// Every side, in the order of the wall groups (and of the wall particles' kinds).
+    pub const ALL: [Side; 4] = [Side::Left, Side::Right, Side::Bottom, Side::Top];
+
+    /// The name of its `[walls.NAME]` table.
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Left => "left",
+            Side::Right => "right",
+            Side::Bottom => "bottom",
+            Side::Top => "top",
+        }
+    }
+
+    /// The axis the side is an end of (0 for x, 1 for y).
+    pub fn axis(self) -> usize {
+        match self {
+            Side::Left | Side::Right => 0,
+            Side::Bottom | Side::Top => 1,
+        }
+    }
+
+    /// True at the high end of its axis (x = width, y = height).
+    pub fn is_high(self) -> bool {
+        matches!(self, Side::Right | Side::Top)
+    }
+}
+
+impl std::fmt::Display for Side {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// One wall group: a side with its thermal condition.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct WallGroup {
-    /// Side name.
-    pub side: &'static str,
+    /// The side it stands on.
+    pub side: Side,
     /// Fixed temperature of an isothermal wall (K); `None` for adiabatic walls.
     pub temperature: Option<f64>,
     /// Unit normal of the wall surface, pointing into the fluid.
@@ -377,7 +423,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     // Walls.
     let mut walls = Vec::new();
     let sides = [&case.walls.left, &case.walls.right, &case.walls.bottom, &case.walls.top];
-    for (side, w) in SIDES.iter().zip(sides) {
+    for (&side, w) in Side::ALL.iter().zip(sides) {
         let Some(w) = w else { continue };
         let key = format!("walls.{side}.temperature");
         let temperature = match (w.thermal, w.temperature) {
@@ -408,12 +454,10 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
                 "an isothermal wall needs a [thermal] section".into(),
             ));
         }
-        let (normal, offset) = match *side {
-            "left" => (Vector::new(1.0, 0.0), 0.0),
-            "right" => (Vector::new(-1.0, 0.0), -width),
-            "bottom" => (Vector::new(0.0, 1.0), 0.0),
-            _ => (Vector::new(0.0, -1.0), -height),
-        };
+        // The unit normal into the fluid, and the surface at 0 or at the box's extent.
+        let mut normal = Vector::zeros();
+        normal[side.axis()] = if side.is_high() { -1.0 } else { 1.0 };
+        let offset = if side.is_high() { -[width, height][side.axis()] } else { 0.0 };
         let velocity = match &w.velocity {
             None => Vector::zeros(),
             Some(v) => {
@@ -445,7 +489,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
     let periodic_y = case.geometry.periodic_y;
     if periodic_y {
         if let Some(side) =
-            ["bottom", "top"].into_iter().find(|s| walls.iter().any(|w| w.side == *s))
+            [Side::Bottom, Side::Top].into_iter().find(|s| walls.iter().any(|w| w.side == *s))
         {
             return Err(err(
                 &format!("walls.{side}"),

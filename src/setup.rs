@@ -3,7 +3,7 @@
 //! include the corners. Global ids: fluid row by row, then walls in group order.
 
 use crate::math::Vector;
-use crate::params::Params;
+use crate::params::{Params, Side};
 use crate::particles::{Kind, Particles, FLUID};
 
 /// Heights of the fluid rows: uniform, or, where gravity acts on the equation of state, spaced
@@ -33,18 +33,19 @@ fn lattice(prm: &Params, mut visit: impl FnMut(u64, Kind, Vector, f64)) {
     }
     let layers = prm.wall_layers as i64;
     let (nx, ny) = (prm.nx as i64, prm.ny as i64);
-    let has = |side: &str| prm.walls.iter().any(|w| w.side == side);
-    let (ylo, yhi) =
-        (if has("bottom") { -layers } else { 0 }, if has("top") { ny + layers } else { ny });
+    let has = |side: Side| prm.walls.iter().any(|w| w.side == side);
+    let (ylo, yhi) = (
+        if has(Side::Bottom) { -layers } else { 0 },
+        if has(Side::Top) { ny + layers } else { ny },
+    );
     for (g, wall) in prm.walls.iter().enumerate() {
         let kind = (g + 1) as Kind;
         let t = wall.temperature.unwrap_or(prm.t_init);
         let cells: Vec<(i64, i64)> = match wall.side {
-            "left" => (0..layers).flat_map(|l| (ylo..yhi).map(move |j| (-1 - l, j))).collect(),
-            "right" => (0..layers).flat_map(|l| (ylo..yhi).map(move |j| (nx + l, j))).collect(),
-            "bottom" => (0..layers).flat_map(|l| (0..nx).map(move |i| (i, -1 - l))).collect(),
-            "top" => (0..layers).flat_map(|l| (0..nx).map(move |i| (i, ny + l))).collect(),
-            _ => unreachable!("sides are fixed"),
+            Side::Left => (0..layers).flat_map(|l| (ylo..yhi).map(move |j| (-1 - l, j))).collect(),
+            Side::Right => (0..layers).flat_map(|l| (ylo..yhi).map(move |j| (nx + l, j))).collect(),
+            Side::Bottom => (0..layers).flat_map(|l| (0..nx).map(move |i| (i, -1 - l))).collect(),
+            Side::Top => (0..layers).flat_map(|l| (0..nx).map(move |i| (i, ny + l))).collect(),
         };
         for (i, j) in cells {
             add(kind, (i as f64 + 0.5) * dx, (j as f64 + 0.5) * dx, t);
@@ -58,13 +59,10 @@ fn lattice(prm: &Params, mut visit: impl FnMut(u64, Kind, Vector, f64)) {
 /// walls `wall_layers` rows as wide as the fluid.
 pub fn particle_counts(prm: &Params) -> (u64, u64) {
     let (nx, ny, layers) = (prm.nx as u64, prm.ny as u64, prm.wall_layers as u64);
-    let has = |side: &str| prm.walls.iter().any(|w| w.side == side) as u64;
-    let column = ny + layers * (has("bottom") + has("top"));
-    let wall = prm
-        .walls
-        .iter()
-        .map(|w| layers * if matches!(w.side, "left" | "right") { column } else { nx })
-        .sum();
+    let has = |side: Side| prm.walls.iter().any(|w| w.side == side) as u64;
+    let column = ny + layers * (has(Side::Bottom) + has(Side::Top));
+    let wall =
+        prm.walls.iter().map(|w| layers * if w.side.axis() == 0 { column } else { nx }).sum();
     (nx * ny, wall)
 }
 

@@ -475,7 +475,7 @@ impl<D: Domain> Solver<D> {
         let hot = *iso.iter().max_by(|&&a, &&b| t(a).total_cmp(&t(b))).expect("two walls");
         let cold = *iso.iter().min_by(|&&a, &&b| t(a).total_cmp(&t(b))).expect("two walls");
         let span = |g: usize| {
-            if matches!(walls[g].side, "left" | "right") {
+            if walls[g].side.axis() == 0 {
                 self.prm.height
             } else {
                 self.prm.width

@@ -516,7 +516,7 @@ fn summary_centre_lines_are_those_of_all_fluid_particles() {
     assert_eq!(s["u_max"].as_f64().unwrap(), want.u_max / unit);
     assert_eq!(s["v_max"].as_f64().unwrap(), want.v_max / unit);
     assert_eq!(s["y_u_max"].as_f64().unwrap(), want.y_u_max / prm.length);
-    let lid = prm.walls.iter().find(|w| w.side == "top").unwrap().velocity.x;
+    let lid = prm.walls.iter().find(|w| w.side == thermosph::params::Side::Top).unwrap().velocity.x;
     let errors = lid_driven_errors(&k, &pos, &vel, prm.width, lid, lid * prm.width / prm.nu)
         .expect("Re = 100");
     assert_eq!(s["lid_driven"]["l2_u"].as_f64().unwrap(), errors.l2_u);
