@@ -30,3 +30,5 @@ pub mod setup;
 pub mod simd;
 pub mod solver;
 pub mod stop;
+#[doc(hidden)]
+pub mod testing;

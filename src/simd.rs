@@ -318,24 +318,13 @@ mod tests {
         }
     }
 
-    /// The vector forms this CPU runs. Each one it lacks is a check `test` cannot make here: it
-    /// says so on stderr and in the file `THERMOSPH_SKIPPED` names (`scripts/test.sh` counts
-    /// them), so that a missing form never passes unseen.
+    /// The vector forms this CPU runs. Each one it lacks is a check `test` cannot make here,
+    /// recorded as skipped (`crate::testing`), so that a missing form never passes unseen.
     fn vector_forms(test: &str) -> Vec<Isa> {
         let (forms, lacking): (Vec<Isa>, Vec<Isa>) =
             [Isa::Avx2, Isa::Avx512].into_iter().partition(|&f| f <= Isa::detected());
         for f in lacking {
-            let line = format!("SKIPPED {test}: this CPU lacks {}\n", f.name());
-            eprint!("{line}");
-            if let Some(path) = std::env::var_os("THERMOSPH_SKIPPED") {
-                use std::io::Write;
-                std::fs::OpenOptions::new()
-                    .create(true)
-                    .append(true)
-                    .open(path)
-                    .and_then(|mut file| file.write_all(line.as_bytes()))
-                    .expect("the skip log is writable");
-            }
+            crate::testing::skipped(test, &format!("this CPU lacks {}", f.name()));
         }
         forms
     }

@@ -158,7 +158,7 @@ fn every_instruction_set_gives_identical_snapshots() {
                     && !err.contains("panicked"),
                 "{isa}: {err}"
             );
-            skipped(
+            thermosph::testing::skipped(
                 "every_instruction_set_gives_identical_snapshots",
                 &format!("this CPU lacks {isa} (and every set after it)"),
             );

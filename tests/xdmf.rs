@@ -352,7 +352,7 @@ fn paraview_opens_every_time_step_of_the_series() {
         .map(|d| d.join("pvpython"))
         .find(|p| p.is_file())
     else {
-        return skipped(
+        return thermosph::testing::skipped(
             "paraview_opens_every_time_step_of_the_series",
             "pvpython not found (Debian packages paraview, python3-paraview)",
         );

@@ -96,22 +96,6 @@ pub fn mpirun_ok(n: usize, args: &[&str]) -> String {
     err
 }
 
-/// A check `test` cannot make on this machine, and why: said on stderr and in the file
-/// `THERMOSPH_SKIPPED` names, which `scripts/test.sh` counts, so that it never passes unseen.
-pub fn skipped(test: &str, why: &str) {
-    use std::io::Write;
-    let line = format!("SKIPPED {test}: {why}\n");
-    eprint!("{line}");
-    if let Some(path) = std::env::var_os("THERMOSPH_SKIPPED") {
-        std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .and_then(|mut f| f.write_all(line.as_bytes()))
-            .expect("the skip log is writable");
-    }
-}
-
 pub fn tmp(name: &str) -> PathBuf {
     static COUNT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
     let k = COUNT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
