@@ -26,7 +26,8 @@ done
 python3 scripts/same_run.py "$checked/debug" "$checked/release" --label-a debug --label-b release
 # Slurm for real: a one-node controller and daemon here, the run script submitted at 2 ranks.
 bash "$(dirname "$0")/slurm/test_local.sh"
+# (The unit tests run twice, in release and with debug assertions: each skip counts once.)
 if [ -s "$THERMOSPH_SKIPPED" ]; then
-  echo "checks skipped on this machine: $(wc -l < "$THERMOSPH_SKIPPED")"
-  cat "$THERMOSPH_SKIPPED"
+  echo "checks skipped on this machine: $(sort -u "$THERMOSPH_SKIPPED" | wc -l)"
+  sort -u "$THERMOSPH_SKIPPED"
 fi
