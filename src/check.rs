@@ -73,7 +73,7 @@ pub fn describe(case: &Case, prm: &Params, text: &str, overridden: &[String]) ->
             crate::memory::gigabytes(crate::memory::estimate_per_rank(prm, 2)),
             crate::memory::gigabytes(crate::memory::estimate_per_rank(prm, 4)),
             crate::memory::BYTES_PER_PARTICLE,
-            crate::memory::available().map_or("an unknown amount".into(), crate::memory::gigabytes)
+            crate::procfs::mem_available().map_or("an unknown amount".into(), crate::memory::gigabytes)
         )?;
         if prm.periodic_y {
             writeln!(s, "periodic along y with period {} m", prm.height)?;

@@ -24,11 +24,13 @@ pub mod particles;
 pub mod periodic;
 pub mod physics;
 pub mod pipeline;
+pub mod procfs;
 pub mod progress;
 pub mod restart;
 pub mod setup;
 pub mod simd;
 pub mod solver;
 pub mod stop;
+pub mod summary;
 #[doc(hidden)]
 pub mod testing;

@@ -144,7 +144,7 @@ fn main() {
             match result {
                 Ok(s) => {
                     if rank == 0 {
-                        print!("{}", driver::report(&s));
+                        print!("{}", thermosph::summary::report(&s));
                     }
                 }
                 Err(e) => match e.downcast_ref::<GuardStop>() {

@@ -24,15 +24,6 @@ pub fn estimate_per_rank(prm: &Params, ranks: u64) -> u64 {
     particles.saturating_mul(BYTES_PER_PARTICLE).saturating_add(BYTES_PER_RANK)
 }
 
-/// Memory available for new work on this machine (bytes; /proc/meminfo `MemAvailable`), or
-/// `None` where it cannot be read.
-pub fn available() -> Option<u64> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
-}
-
 /// `bytes` in GB with three significant figures.
 pub fn gigabytes(bytes: u64) -> String {
     format!("{:.3} GB", bytes as f64 / 1e9)
@@ -42,7 +33,7 @@ pub fn gigabytes(bytes: u64) -> String {
 /// has available.
 pub fn check_fits(prm: &Params, ranks: u64, local_ranks: u64) -> anyhow::Result<()> {
     let per_rank = estimate_per_rank(prm, ranks);
-    let Some(have) = available() else { return Ok(()) };
+    let Some(have) = crate::procfs::mem_available() else { return Ok(()) };
     let need = per_rank.saturating_mul(local_ranks);
     if need > have {
         let (fluid, wall) = particle_counts(prm);
