@@ -154,7 +154,7 @@ impl<D: Domain> Solver<D> {
         let heat_scale = (prm.k * temperature_scale(&prm)).max(1e-300);
         // The flow's velocity scale, or the sound speed where the case gives none (a channel
         // driven by a body force without buoyancy), so that the sum keeps its resolution.
-        let speed = [prm.velocity_scale, prm.c0, 1.0].into_iter().find(|&v| v > 0.0).unwrap_or(1.0);
+        let speed = [prm.velocity_scale, prm.c0].into_iter().find(|&v| v > 0.0).unwrap_or(1.0);
         let ke_scale = (prm.rho0 * prm.width * prm.height * speed.powi(2)).max(1e-300);
         Self {
             window_heat: vec![ExactSum::new(heat_scale); groups],

@@ -581,7 +581,8 @@ fn the_energy_budget_closes_without_a_wall_temperature_difference() {
     {
         assert_ne!(text, SLAB, "{what}: the scene was changed");
         let prm = params(text);
-        let mut s = Solver::new(prm, initial_particles(&params(text)), SerialDomain).unwrap();
+        let start = initial_particles(&prm);
+        let mut s = Solver::new(prm, start, SerialDomain).unwrap();
         for _ in 0..200 {
             s.advance().unwrap();
         }

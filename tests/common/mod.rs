@@ -14,23 +14,23 @@ pub fn case(name: &str) -> String {
     root().join("cases").join(name).to_str().unwrap().to_string()
 }
 
+/// The binary without mpirun (one rank), in the environment of a real run (see `FILE_LOCKING`
+/// and `SIMD`).
+fn binary(args: &[&str]) -> Command {
+    let mut c = Command::new(BIN);
+    c.args(args).env_remove(FILE_LOCKING).env_remove(SIMD);
+    c
+}
+
 pub fn run(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .env_remove(FILE_LOCKING)
-        .env_remove(SIMD)
-        .output()
-        .expect("binary runs")
+    binary(args).output().expect("binary runs")
 }
 
 /// The binary started without mpirun (one rank) in the background, in its own process group,
 /// output discarded.
 pub fn spawn(args: &[&str]) -> Child {
     use std::os::unix::process::CommandExt;
-    Command::new(BIN)
-        .args(args)
-        .env_remove(FILE_LOCKING)
-        .env_remove(SIMD)
+    binary(args)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .process_group(0)
