@@ -86,6 +86,21 @@ impl Rows {
         *len += F::keep(xi, r2, idx, coords, &mut self.list[*len..], &mut self.w[*len..]);
     }
 
+    /// Keep of the open row's `entries` only the partners below `n_owned` (a halo particle's
+    /// owned partners), in order; return the row's new end.
+    #[inline(always)]
+    fn keep_owned(&mut self, entries: std::ops::Range<usize>, n_owned: usize) -> usize {
+        let mut kept = entries.start;
+        for k in entries {
+            if (self.list[k] as usize) < n_owned {
+                self.list[kept] = self.list[k];
+                self.w[kept] = self.w[k];
+                kept += 1;
+            }
+        }
+        kept
+    }
+
     /// Close the open row at `len` entries.
     fn end_row(&mut self, len: usize) {
         self.start.push(u32::try_from(len).expect("fewer than 2^32 pairs on a rank"));
@@ -274,7 +289,7 @@ impl Neighbours {
             return;
         }
         let grid = self.sort_by_cell(pos, gid, origin, radius);
-        let Grid { lo, hi, extent } = grid;
+        let Grid { lo, extent, .. } = grid;
         let ncells = grid.cells();
 
         for (d, c) in self.sorted_coords.iter_mut().enumerate() {
@@ -283,7 +298,8 @@ impl Neighbours {
         }
 
         // Row by row in cell order: a cell's candidate ranges once for all its particles.
-        let rows = stencil_rows();
+        let rows: [[i64; DIM]; STENCIL_ROWS] =
+            stencil_rows().try_into().expect("3^(d-1) stencil rows");
         let own_row = STENCIL_ROWS / 2;
         debug_assert_eq!(
             rows[own_row], [0; DIM],
@@ -299,17 +315,7 @@ impl Neighbours {
             }
             let ci: [i64; DIM] =
                 std::array::from_fn(|d| ((cell / stride[d]) % extent[d]) as i64 + lo[d]);
-            // Each stencil row's candidates: cells x - 1 ..= x + 1 (none outside the grid).
-            let stencil: [std::ops::Range<usize>; STENCIL_ROWS] = std::array::from_fn(|k| {
-                let mut first: [i64; DIM] = std::array::from_fn(|d| ci[d] + rows[k][d]);
-                if (1..DIM).any(|d| first[d] < lo[d] || first[d] > hi[d]) {
-                    return 0..0;
-                }
-                let mut last = first;
-                first[0] = (ci[0] - 1).max(lo[0]);
-                last[0] = (ci[0] + 1).min(hi[0]);
-                self.cell_start[grid.linear(&first)]..self.cell_start[grid.linear(&last) + 1]
-            });
+            let stencil = self.stencil(&grid, &rows, ci);
             for row in members {
                 let i = self.sorted[row] as usize;
                 let row_start = len;
@@ -321,17 +327,7 @@ impl Neighbours {
                     self.pairs.keep::<F>(&mut len, &pos[i], r2, &self.sorted[r], coords);
                 }
                 if i >= n_owned {
-                    // A halo particle keeps its owned partners only.
-                    let p = &mut self.pairs;
-                    let mut kept = row_start;
-                    for k in row_start..len {
-                        if (p.list[k] as usize) < n_owned {
-                            p.list[kept] = p.list[k];
-                            p.w[kept] = p.w[k];
-                            kept += 1;
-                        }
-                    }
-                    len = kept;
+                    len = self.pairs.keep_owned(row_start..len, n_owned);
                 } else if kind[i] != FLUID {
                     for r in stencil.iter().cloned() {
                         let coords: [&[f64]; DIM] =
@@ -346,6 +342,28 @@ impl Neighbours {
         }
         self.pairs.finish(kernel);
         self.walls.finish(kernel);
+    }
+
+    /// The candidates of each stencil row of the cell at `ci` of `grid`, as ranges of
+    /// `sorted`: cells x - 1 ..= x + 1 of the row's offsets `rows` (none outside the grid).
+    #[inline(always)]
+    fn stencil(
+        &self,
+        grid: &Grid,
+        rows: &[[i64; DIM]; STENCIL_ROWS],
+        ci: [i64; DIM],
+    ) -> [std::ops::Range<usize>; STENCIL_ROWS] {
+        let Grid { lo, hi, .. } = *grid;
+        std::array::from_fn(|k| {
+            let mut first: [i64; DIM] = std::array::from_fn(|d| ci[d] + rows[k][d]);
+            if (1..DIM).any(|d| first[d] < lo[d] || first[d] > hi[d]) {
+                return 0..0;
+            }
+            let mut last = first;
+            first[0] = (ci[0] - 1).max(lo[0]);
+            last[0] = (ci[0] + 1).min(hi[0]);
+            self.cell_start[grid.linear(&first)]..self.cell_start[grid.linear(&last) + 1]
+        })
     }
 
     /// Sort the particles by cell of the grid of edge `radius` fixed by `origin` (a counting

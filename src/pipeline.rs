@@ -12,7 +12,7 @@ use crate::particles::{Field, Particles, FLUID};
 use crate::physics::cleary1999_conduction::Conduction;
 use crate::physics::lind2012_shifting::Shifting;
 use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
-use crate::physics::pair_terms::{PairScratch, PairTerms};
+use crate::physics::pair_terms::{PairScratch, TermSet};
 use crate::physics::{self, BodyForce, EquationOfState, Hydrostatic};
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -137,10 +137,46 @@ impl Stage for Body {
     }
 }
 
+crate::pair_terms! {
+    case: Params;
+    /// Particle shifting direction (writes `Shift`).
+    shifting: Shifting = |prm| (prm.shifting > 0.0).then(|| {
+        let w_dx = crate::with_kernel!(prm.kernel, prm.h, k => crate::kernel::Kernel::w(&k, prm.dx));
+        Shifting { a: prm.shifting, h: prm.h, inv_w_dx: 1.0 / w_dx }
+    });
+    /// Pressure force (adds to `Acceleration`).
+    pressure: PressureForce = |prm| {
+        prm.flow.then(|| PressureForce { mass: prm.mass, split: prm.hydrostatic_split() })
+    };
+    /// Viscous force (adds to `Acceleration`).
+    viscous: ViscousForce = |prm| {
+        (prm.flow && prm.mu > 0.0).then(|| ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale))
+    };
+    /// Artificial viscosity (adds to `Acceleration`).
+    artificial_viscosity: ArtificialViscosity = |prm| {
+        (prm.flow && prm.artificial_viscosity > 0.0)
+            .then(|| ArtificialViscosity::new(prm.artificial_viscosity, prm.c0, prm.h))
+    };
+    /// Heat conduction (adds to `EnergyRate`).
+    conduction: Conduction = |prm| {
+        prm.thermal.then(|| {
+            Conduction::new(
+                prm.mass,
+                prm.k,
+                prm.laplacian_scale,
+                prm.h,
+                prm.support,
+                &prm.walls,
+                prm.mirror_adiabatic,
+            )
+        })
+    };
+}
+
 /// The pair terms, summed in one pass (see `physics::pair_terms`).
 struct Pairs {
     terms: PairTerms,
-    scratch: PairScratch,
+    scratch: PairScratch<PairSums>,
     reads: Vec<Field>,
     writes: Vec<Field>,
     kernel: KernelKind,
@@ -251,33 +287,7 @@ fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
     if !prm.walls.is_empty() {
         s.push(Box::new(Walls { prm: prm.clone() }));
     }
-    let mut terms = PairTerms::default();
-    if prm.shifting > 0.0 {
-        let w_dx =
-            crate::with_kernel!(prm.kernel, prm.h, k => crate::kernel::Kernel::w(&k, prm.dx));
-        terms.shifting = Some(Shifting { a: prm.shifting, h: prm.h, inv_w_dx: 1.0 / w_dx });
-    }
-    if prm.flow {
-        terms.pressure = Some(PressureForce { mass: prm.mass, split: prm.hydrostatic_split() });
-        if prm.mu > 0.0 {
-            terms.viscous = Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale));
-        }
-        if prm.artificial_viscosity > 0.0 {
-            terms.artificial_viscosity =
-                Some(ArtificialViscosity::new(prm.artificial_viscosity, prm.c0, prm.h));
-        }
-    }
-    if prm.thermal {
-        terms.conduction = Some(Conduction::new(
-            prm.mass,
-            prm.k,
-            prm.laplacian_scale,
-            prm.h,
-            prm.support,
-            &prm.walls,
-            prm.mirror_adiabatic,
-        ));
-    }
+    let terms = PairTerms::from_case(prm);
     if !terms.effects().is_empty() {
         let (reads, writes) = (terms.reads(), terms.writes());
         s.push(Box::new(Pairs {

@@ -410,10 +410,8 @@ fn disordered_cavity() -> (Params, Particles) {
 fn pair_terms_in_one_pass_equal_each_term_alone() {
     use thermosph::exact_sum::ExactSum;
     use thermosph::neighbours::Neighbours;
-    use thermosph::physics::cleary1999_conduction::Conduction;
-    use thermosph::physics::lind2012_shifting::Shifting;
-    use thermosph::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
-    use thermosph::physics::pair_terms::{PairScratch, PairTerms};
+    use thermosph::physics::pair_terms::{PairScratch, TermSet};
+    use thermosph::pipeline::PairTerms;
     let (prm, mut p) = disordered_cavity();
     for i in 0..p.len() {
         let k = 8 * i as u64;
@@ -424,28 +422,11 @@ fn pair_terms_in_one_pass_equal_each_term_alone() {
     }
     let kernel = WendlandC2::new(prm.h);
     let nb = Neighbours::build(&kernel, &p.pos, &p.gid, &p.kind, p.len(), prm.origin());
-    let all = PairTerms {
-        shifting: Some(Shifting { a: 0.5, h: prm.h, inv_w_dx: 1.0 / kernel.w(prm.dx) }),
-        pressure: Some(PressureForce { mass: prm.mass, split: None }),
-        viscous: Some(ViscousForce::new(prm.mass, prm.mu)),
-        artificial_viscosity: Some(ArtificialViscosity::new(0.1, prm.c0, prm.h)),
-        conduction: Some(Conduction::new(
-            prm.mass,
-            prm.k,
-            prm.laplacian_scale,
-            prm.h,
-            prm.support,
-            &prm.walls,
-            true,
-        )),
-    };
-    let alone = [
-        PairTerms { shifting: all.shifting, ..Default::default() },
-        PairTerms { pressure: all.pressure, ..Default::default() },
-        PairTerms { viscous: all.viscous, ..Default::default() },
-        PairTerms { artificial_viscosity: all.artificial_viscosity, ..Default::default() },
-        PairTerms { conduction: all.conduction.clone(), ..Default::default() },
-    ];
+    let mut every = prm.clone();
+    (every.shifting, every.artificial_viscosity, every.mirror_adiabatic) = (0.5, 0.1, true);
+    let all = PairTerms::from_case(&every);
+    assert_eq!(all.present(), (1 << PairTerms::COUNT) - 1, "every term");
+    let alone: Vec<PairTerms> = (0..PairTerms::COUNT).map(|k| all.subset(1 << k)).collect();
     let evaluate = |terms: &[PairTerms]| {
         let mut q = p.clone();
         q.acc.as_mut().unwrap().iter_mut().for_each(|a| *a = Vector::zeros());

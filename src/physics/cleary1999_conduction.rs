@@ -17,7 +17,8 @@
 use crate::exact_sum::ExactSum;
 use crate::math::Vector;
 use crate::params::WallGroup;
-use crate::particles::{Kind, FLUID};
+use crate::particles::{Field, Kind, Particles, FLUID};
+use crate::physics::pair_terms::{PairAt, PairTerm};
 use crate::physics::{eta2, laplacian_factor};
 
 /// What a neighbour of a fluid particle is to conduction.
@@ -54,7 +55,6 @@ impl Conduction {
     /// Particle mass `mass`, conductivity `k` where the particles carry none (W/(m K)),
     /// lattice Laplacian scale `scale`, smoothing length `h` and support (m); `mirror` selects
     /// mirror pairs instead of wall particles at adiabatic walls.
-    #[allow(clippy::too_many_arguments)]
     pub fn new(
         mass: f64,
         k: f64,
@@ -101,41 +101,24 @@ impl Conduction {
         k_ij * t_ij * lap * inv_nn
     }
 
-    /// Add pair (i, j)'s part of m dU_i/dt to i's sum `q`, by j's kind `kind_j`:
+    /// Add one end's part of m dU/dt to its sum `q` (`End`), by the other end's kind:
     /// - a wall particle of a mirrored adiabatic wall: nothing (the mirror terms stand for it);
-    /// - an isothermal wall particle: `pair`'s term, also added to `wall_heat` of j's group;
-    /// - a fluid particle: `pair`'s term, then the mirror terms through j's images across the
-    ///   mirrored walls of i's `mask_i` (`mirrors_near`);
+    /// - an isothermal wall particle: `pair`'s term, also added to `wall_heat` of its group;
+    /// - a fluid particle: `pair`'s term, then the mirror terms through its images across the
+    ///   mirrored walls near this end;
     /// - any other: `pair`'s term.
-    ///
-    /// The kernel's F(r) = (dW/dr)/r `kernel_f` (for the mirror terms); positions `x_i`, `x_j`;
-    /// k_ij, T_i - T_j = `t_ij`, the pair's `laplacian_factor` and 1/(n_i n_j) = `inv_nn`.
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub fn add_pair(
-        &self,
-        kernel_f: &dyn Fn(f64) -> f64,
-        q: &mut f64,
-        wall_heat: &mut [ExactSum],
-        kind_j: Kind,
-        mask_i: u8,
-        x_i: &Vector,
-        x_j: &Vector,
-        k_ij: f64,
-        t_ij: f64,
-        lap: f64,
-        inv_nn: f64,
-    ) {
-        let partner = self.partner[kind_j as usize];
+    fn add_end(&self, pair: &PairAt, end: End, k_ij: f64, q: &mut f64, wall_heat: &mut [ExactSum]) {
+        let partner = self.partner[end.kind_other as usize];
         if partner == Partner::Mirrored {
             return;
         }
-        let term = Self::pair(k_ij, t_ij, lap, inv_nn);
+        let term = Self::pair(k_ij, end.t, pair.lap, pair.inv_nn);
         *q += term;
         match partner {
             Partner::Isothermal(g) => wall_heat[g].add(term),
-            _ if mask_i != 0 && kind_j == FLUID => {
-                self.add_mirror_pairs(kernel_f, q, mask_i, x_i, x_j, k_ij, t_ij, inv_nn)
+            _ if end.near != 0 && end.kind_other == FLUID => {
+                self.add_mirror_pairs(pair, &end, k_ij, q)
             }
             _ => {}
         }
@@ -152,34 +135,83 @@ impl Conduction {
             .fold(0, |m, (g, _)| m | 1 << g)
     }
 
-    /// The mirror part of fluid pair (i, j) in m dU_i/dt: j through its image across each
-    /// mirrored wall of `near_i` (`mirrors_near` of i) whose image lies within the support,
-    /// with the kernel's F(r) `kernel_f`, k_ij, T_i - T_j = `t_ij` and 1/(n_i n_j) = `inv_nn`;
-    /// added to `q` wall by wall.
-    #[allow(clippy::too_many_arguments)]
+    /// The mirror part of fluid pair `end` in m dU/dt: the other end through its image across
+    /// each mirrored wall near this end whose image lies within the support, added to `q` wall
+    /// by wall.
     #[inline(always)]
-    fn add_mirror_pairs(
-        &self,
-        kernel_f: &dyn Fn(f64) -> f64,
-        q: &mut f64,
-        near_i: u8,
-        x_i: &Vector,
-        x_j: &Vector,
-        k_ij: f64,
-        t_ij: f64,
-        inv_nn: f64,
-    ) {
+    fn add_mirror_pairs(&self, pair: &PairAt, end: &End, k_ij: f64, q: &mut f64) {
         for (g, wall) in self.mirrors.iter().enumerate() {
-            if near_i & 1 << g == 0 {
+            if end.near & 1 << g == 0 {
                 continue;
             }
-            let image = x_j - wall.normal * (2.0 * wall.distance(x_j));
-            let d2 = (x_i - image).norm_squared();
+            let image = end.x_other - wall.normal * (2.0 * wall.distance(end.x_other));
+            let d2 = (end.x - image).norm_squared();
             if d2 >= self.support * self.support {
                 continue;
             }
-            let f = kernel_f(d2.sqrt());
-            *q += Self::pair(k_ij, t_ij, laplacian_factor(d2, f, self.e2), inv_nn);
+            let f = (pair.inputs.kernel_f)(d2.sqrt());
+            *q += Self::pair(k_ij, end.t, laplacian_factor(d2, f, self.e2), pair.inv_nn);
         }
+    }
+}
+
+/// One end of a pair as conduction adds to it: the mirrored walls near it, its position and
+/// the other end's, the other end's kind, and T at this end less T at the other.
+struct End<'a> {
+    near: u8,
+    x: &'a Vector,
+    x_other: &'a Vector,
+    kind_other: Kind,
+    t: f64,
+}
+
+/// Sums m dU_i/dt; in a row that is not interior, each end by `Conduction::add_end`.
+impl PairTerm for Conduction {
+    const EFFECT: &'static str = "heat_conduction";
+    const LAPLACIAN: bool = true;
+    type Sum = f64;
+    fn reads(&self) -> &'static [Field] {
+        &[Field::Temperature, Field::Conductivity]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::EnergyRate]
+    }
+    #[inline(always)]
+    fn mirrors_near(&self, x: &Vector) -> u8 {
+        Conduction::mirrors_near(self, x)
+    }
+    #[inline(always)]
+    fn add<const INTERIOR: bool>(
+        &self,
+        pair: &PairAt,
+        sum_i: Option<&mut f64>,
+        sum_j: Option<&mut f64>,
+        wall_heat: &mut [ExactSum],
+    ) {
+        let (inputs, me, other) = (pair.inputs, pair.me, pair.other);
+        let (k_ij, t_ij) = (self.k_ij(inputs.cond, pair.i, pair.j), me.t - other.t);
+        if INTERIOR {
+            // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
+            let heat = Self::pair(k_ij, t_ij, pair.lap, pair.inv_nn);
+            *sum_i.expect("an interior pair sums i") += heat;
+            *sum_j.expect("an interior pair sums j") -= heat;
+            return;
+        }
+        if let Some(q) = sum_i {
+            let near = inputs.mirror_mask[pair.i];
+            let kind_other = inputs.kind[pair.j];
+            let end = End { near, x: &me.x, x_other: &other.x, kind_other, t: t_ij };
+            self.add_end(pair, end, k_ij, q, wall_heat);
+        }
+        if let Some(q) = sum_j {
+            let near = inputs.mirror_mask[pair.j];
+            let kind_other = inputs.kind[pair.i];
+            let end = End { near, x: &other.x, x_other: &me.x, kind_other, t: -t_ij };
+            self.add_end(pair, end, k_ij, q, wall_heat);
+        }
+    }
+    #[inline(always)]
+    fn apply(&self, i: usize, m_du: f64, p: &mut Particles) {
+        p.energy_rate.as_mut().expect("energy rate field")[i] += m_du / self.mass;
     }
 }

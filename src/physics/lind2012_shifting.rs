@@ -6,7 +6,10 @@
 //! particle distribution regular in shearing flow, where disorder otherwise adds noise to every
 //! sum; the global |v|max (rather than each particle's speed) also closes gaps in slow regions.
 
+use crate::exact_sum::ExactSum;
 use crate::math::Vector;
+use crate::particles::{Field, Particles};
+use crate::physics::pair_terms::{PairAt, PairTerm};
 
 /// The shifting direction -A h grad C of a fluid particle (dimensionless: the drift adds it
 /// times |v|max dt), summed in `physics::pair_terms`.
@@ -37,5 +40,37 @@ impl Shifting {
     #[inline]
     pub fn direction(&self, grad_c: Vector) -> Vector {
         grad_c * (-self.a * self.h)
+    }
+}
+
+/// Sums grad C_i; j's part is its own (not the negative of i's), from -r_ij and 1/n_i.
+impl PairTerm for Shifting {
+    const EFFECT: &'static str = "particle_shifting";
+    type Sum = Vector;
+    fn reads(&self) -> &'static [Field] {
+        &[]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Shift]
+    }
+    #[inline(always)]
+    fn add<const INTERIOR: bool>(
+        &self,
+        pair: &PairAt,
+        sum_i: Option<&mut Vector>,
+        sum_j: Option<&mut Vector>,
+        _: &mut [ExactSum],
+    ) {
+        let weight = self.weight(pair.w, pair.f);
+        if let Some(s) = sum_i {
+            *s += Self::pair(pair.r, weight, pair.other.inv_n);
+        }
+        if let Some(s) = sum_j {
+            *s += Self::pair(-pair.r, weight, pair.me.inv_n);
+        }
+    }
+    #[inline(always)]
+    fn apply(&self, i: usize, grad_c: Vector, p: &mut Particles) {
+        p.shift.as_mut().expect("shift field")[i] = self.direction(grad_c);
     }
 }

@@ -2,8 +2,10 @@
 //! terms are summed in `physics::pair_terms`; each adds to the acceleration of the owned fluid
 //! particles.
 
+use crate::exact_sum::ExactSum;
 use crate::math::Vector;
-use crate::particles::{Particles, FLUID};
+use crate::particles::{Field, Particles, FLUID};
+use crate::physics::pair_terms::{PairAt, PairTerm, Record};
 use crate::physics::{eta2, BodyForce, Hydrostatic};
 
 /// Pressure force a_i = -(1/m) sum_j (p_i/n_i^2 + p_j/n_j^2) grad_i W_ij (eq. 11); with a
@@ -93,6 +95,104 @@ impl ArtificialViscosity {
             let mu = vr / (d2 + self.e2);
             r * (f * self.coef * mu / n_ij)
         })
+    }
+}
+
+/// Add `a` to i's sum and its negative to j's, where each is summed: the antisymmetric terms.
+#[inline(always)]
+fn add_antisymmetric(a: Vector, sum_i: Option<&mut Vector>, sum_j: Option<&mut Vector>) {
+    if let Some(s) = sum_i {
+        *s += a;
+    }
+    if let Some(s) = sum_j {
+        *s -= a;
+    }
+}
+
+/// Sums m a_i; its records carry q = p/n^2.
+impl PairTerm for PressureForce {
+    const EFFECT: &'static str = "pressure_force";
+    type Sum = Vector;
+    fn reads(&self) -> &'static [Field] {
+        &[Field::Pressure]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Acceleration]
+    }
+    #[inline(always)]
+    fn record(&self, p: &Particles, j: usize, rec: &mut Record) {
+        rec.q = self.p_over_n2(p.p.as_ref().expect("pressure field")[j], p.n[j], p.pos[j].y);
+    }
+    #[inline(always)]
+    fn add<const INTERIOR: bool>(
+        &self,
+        pair: &PairAt,
+        sum_i: Option<&mut Vector>,
+        sum_j: Option<&mut Vector>,
+        _: &mut [ExactSum],
+    ) {
+        add_antisymmetric(Self::pair(pair.r, pair.f, pair.me.q, pair.other.q), sum_i, sum_j);
+    }
+    #[inline(always)]
+    fn apply(&self, i: usize, m_a: Vector, p: &mut Particles) {
+        p.acc.as_mut().expect("acceleration field")[i] += m_a / self.mass;
+    }
+}
+
+/// Sums m a_i.
+impl PairTerm for ViscousForce {
+    const EFFECT: &'static str = "viscous_force";
+    const LAPLACIAN: bool = true;
+    type Sum = Vector;
+    fn reads(&self) -> &'static [Field] {
+        &[Field::Velocity]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Acceleration]
+    }
+    #[inline(always)]
+    fn add<const INTERIOR: bool>(
+        &self,
+        pair: &PairAt,
+        sum_i: Option<&mut Vector>,
+        sum_j: Option<&mut Vector>,
+        _: &mut [ExactSum],
+    ) {
+        let v_ij = pair.me.v - pair.other.v;
+        add_antisymmetric(self.pair(pair.lap, pair.inv_nn, v_ij), sum_i, sum_j);
+    }
+    #[inline(always)]
+    fn apply(&self, i: usize, m_a: Vector, p: &mut Particles) {
+        p.acc.as_mut().expect("acceleration field")[i] += m_a / self.mass;
+    }
+}
+
+/// Sums a_i.
+impl PairTerm for ArtificialViscosity {
+    const EFFECT: &'static str = "artificial_viscosity";
+    type Sum = Vector;
+    fn reads(&self) -> &'static [Field] {
+        &[Field::Velocity]
+    }
+    fn writes(&self) -> &'static [Field] {
+        &[Field::Acceleration]
+    }
+    #[inline(always)]
+    fn add<const INTERIOR: bool>(
+        &self,
+        pair: &PairAt,
+        sum_i: Option<&mut Vector>,
+        sum_j: Option<&mut Vector>,
+        _: &mut [ExactSum],
+    ) {
+        let (me, other) = (pair.me, pair.other);
+        if let Some(a) = self.pair(pair.r, pair.d2, pair.f, me.n, other.n, me.v - other.v) {
+            add_antisymmetric(a, sum_i, sum_j);
+        }
+    }
+    #[inline(always)]
+    fn apply(&self, i: usize, a: Vector, p: &mut Particles) {
+        p.acc.as_mut().expect("acceleration field")[i] += a;
     }
 }
 

@@ -3,86 +3,397 @@
 //! of them, and each term but shifting is computed once for both particles of the pair. The
 //! pressure, viscous, artificial-viscosity and conduction terms are antisymmetric,
 //! term_ji = -term_ij, and exactly so in floating point (they are products of r_ij, v_ij or
-//! T_i - T_j with factors formed the same way from either end), so j takes the negative of i's. Each term keeps its
-//! own sum per particle, filled in the global order of the partners (see `neighbours`), so the
-//! result is that of summing the terms one after another over each particle's neighbour list.
+//! T_i - T_j with factors formed the same way from either end), so j takes the negative of i's.
+//! Each term keeps its own sum per particle, filled in the global order of the partners (see
+//! `neighbours`), so the result is that of summing the terms one after another over each
+//! particle's neighbour list.
+//!
+//! A pair term is one type implementing [`PairTerm`] in its own physics file (its pair
+//! formula, what it reads and writes, how its sum is applied) and one line of the
+//! [`pair_terms!`](crate::pair_terms) registration in `pipeline`, which makes the set of terms
+//! ([`TermSet`]) the pass below is compiled for.
 
 use crate::exact_sum::ExactSum;
 use crate::kernel::Kernel;
 use crate::math::Vector;
 use crate::neighbours::{Neighbours, Pair};
 use crate::particles::{Field, Kind, Particles, FLUID};
-use crate::physics::cleary1999_conduction::Conduction;
-use crate::physics::lind2012_shifting::Shifting;
-use crate::physics::momentum::{ArtificialViscosity, PressureForce, ViscousForce};
 use crate::physics::{eta2, laplacian_factor};
 
-/// The pair terms of a case; a term the case does not call for is `None`.
-#[derive(Debug, Clone, Default)]
-pub struct PairTerms {
-    /// Particle shifting direction (writes `Shift`).
-    pub shifting: Option<Shifting>,
-    /// Pressure force (adds to `Acceleration`).
-    pub pressure: Option<PressureForce>,
-    /// Viscous force (adds to `Acceleration`).
-    pub viscous: Option<ViscousForce>,
-    /// Artificial viscosity (adds to `Acceleration`).
-    pub artificial_viscosity: Option<ArtificialViscosity>,
-    /// Heat conduction (adds to `EnergyRate`).
-    pub conduction: Option<Conduction>,
+/// One pair term: its part of a pair, summed per particle, and what the sum does.
+pub trait PairTerm {
+    /// The effect's name (`check`, the profile).
+    const EFFECT: &'static str;
+    /// Whether it takes the pair's second-derivative factors (`PairAt::lap`, `PairAt::inv_nn`),
+    /// computed once for all the terms that do.
+    const LAPLACIAN: bool = false;
+    /// What it sums per particle.
+    type Sum: SumValue;
+    /// Fields of neighbours it reads besides position and number density.
+    fn reads(&self) -> &'static [Field];
+    /// Fields it writes on owned fluid particles.
+    fn writes(&self) -> &'static [Field];
+    /// Fill what it alone reads of particle `j` into `rec` (once per particle, not per pair).
+    fn record(&self, _p: &Particles, _j: usize, _rec: &mut Record) {}
+    /// The mirrored walls within the support of a particle at `x`, one bit each; rows with a
+    /// particle near one take the general pass.
+    fn mirrors_near(&self, _x: &Vector) -> u8 {
+        0
+    }
+    /// Add pair (i, j)'s part to i's sum `sum_i` and pair (j, i)'s to j's `sum_j`, each where
+    /// that particle is an owned fluid one (`Some`), and any heat from a wall to `wall_heat`.
+    /// `INTERIOR`: both are, and neither is near a mirrored wall.
+    fn add<const INTERIOR: bool>(
+        &self,
+        pair: &PairAt,
+        sum_i: Option<&mut Self::Sum>,
+        sum_j: Option<&mut Self::Sum>,
+        wall_heat: &mut [ExactSum],
+    );
+    /// Apply owned fluid particle i's summed `sum` to the field it writes.
+    fn apply(&self, i: usize, sum: Self::Sum, p: &mut Particles);
 }
 
-/// Scratch space of `PairTerms::evaluate`, kept between evaluations so that its memory is
+/// A per-particle sum: a vector or a number.
+pub trait SumValue: Copy + Default + std::ops::AddAssign + std::ops::SubAssign {
+    /// Append the bits of its components to `out` (for bitwise comparisons).
+    fn push_bits(&self, out: &mut Vec<u64>);
+}
+
+impl SumValue for f64 {
+    fn push_bits(&self, out: &mut Vec<u64>) {
+        out.push(self.to_bits());
+    }
+}
+
+impl SumValue for Vector {
+    fn push_bits(&self, out: &mut Vec<u64>) {
+        out.extend(self.iter().map(|c| c.to_bits()));
+    }
+}
+
+/// The registered terms (made by [`pair_terms!`](crate::pair_terms)): each present or not,
+/// one bit each in `present`, with a struct of every term's sum, `Sums`.
+pub trait TermSet {
+    /// One particle's sum of each term.
+    type Sums: Copy + Default;
+    /// How many terms are registered (bits 0 to `COUNT - 1`).
+    const COUNT: usize;
+    /// The bits of the terms that take the second-derivative factors.
+    const LAPLACIAN: u8;
+    /// The terms present, one bit each in registration order.
+    fn present(&self) -> u8;
+    /// Each term present, by name, reads and writes, in registration order.
+    fn each(&self) -> Vec<&dyn TermInfo>;
+    /// `PairTerm::record` of every term present.
+    fn record(&self, p: &Particles, j: usize, rec: &mut Record);
+    /// `PairTerm::mirrors_near` of every term present, joined.
+    fn mirrors_near(&self, x: &Vector) -> u8;
+    /// `PairTerm::add` of the terms `TERMS`.
+    ///
+    /// # Safety
+    /// `TERMS` must be `present()`: a term of `TERMS` is taken without a test that it is there.
+    unsafe fn add<const TERMS: u8, const INTERIOR: bool>(
+        &self,
+        pair: &PairAt,
+        sum_i: Option<&mut Self::Sums>,
+        sum_j: Option<&mut Self::Sums>,
+        wall_heat: &mut [ExactSum],
+    );
+    /// `PairTerm::apply` of every term present, in registration order.
+    fn apply(&self, i: usize, sums: Self::Sums, p: &mut Particles);
+    /// Append the bits of every term's sum in `sums` to `out`.
+    fn push_bits(sums: &Self::Sums, out: &mut Vec<u64>);
+    /// Whether the sum of term `bit` is nonzero in `sums`.
+    fn sums_any(sums: &Self::Sums, bit: u8) -> bool;
+
+    /// Names of the terms present, in the order their sums are applied.
+    fn effects(&self) -> Vec<&'static str> {
+        self.each().iter().map(|t| t.effect()).collect()
+    }
+
+    /// Fields of neighbours the terms read: number density (every pair's 1/n), and each
+    /// term's.
+    fn reads(&self) -> Vec<Field> {
+        union(
+            std::iter::once(&[Field::NumberDensity][..])
+                .chain(self.each().iter().map(|t| t.reads())),
+        )
+    }
+
+    /// Fields the terms write on owned particles.
+    fn writes(&self) -> Vec<Field> {
+        union(self.each().iter().map(|t| t.writes()))
+    }
+
+    /// Sum every term over the pairs of each owned fluid particle and apply the sums (set the
+    /// shifting direction, add the forces to the acceleration and the heating to dU/dt), and
+    /// add each isothermal wall group's heat flow into the fluid to `wall_heat`.
+    fn evaluate<K: Kernel>(
+        &self,
+        kernel: &K,
+        p: &mut Particles,
+        nb: &Neighbours,
+        wall_heat: &mut [ExactSum],
+        scratch: &mut PairScratch<Self::Sums>,
+    ) where
+        Self: Sized,
+    {
+        gather(self, p, scratch);
+        // The sums are zero between evaluations (the last one took them), so only new places
+        // need zeros.
+        scratch.sums.resize(p.n_owned, Self::Sums::default());
+        let PairScratch { gathered, mirror_mask, interior, sums } = scratch;
+        let inputs = PairInputs {
+            gathered,
+            mirror_mask,
+            interior,
+            kind: &p.kind,
+            cond: p.conductivity.as_deref(),
+            n_owned: p.n_owned,
+            e2: eta2(kernel.h()),
+            kernel_f: &|r| kernel.w_and_f(r).1,
+        };
+        sum_rows(self, nb, &inputs, &mut Accumulators { sums, wall_heat });
+        for (i, sum) in sums.iter_mut().enumerate() {
+            if p.kind[i] == FLUID {
+                self.apply(i, std::mem::take(sum), p);
+            }
+        }
+    }
+
+    /// The terms of `set` (bits of `present`) alone.
+    fn subset(&self, set: u8) -> Self;
+}
+
+/// A term's name, reads and writes, whatever its type.
+pub trait TermInfo {
+    /// `PairTerm::EFFECT`.
+    fn effect(&self) -> &'static str;
+    /// `PairTerm::reads`.
+    fn reads(&self) -> &'static [Field];
+    /// `PairTerm::writes`.
+    fn writes(&self) -> &'static [Field];
+}
+
+impl<T: PairTerm> TermInfo for T {
+    fn effect(&self) -> &'static str {
+        T::EFFECT
+    }
+    fn reads(&self) -> &'static [Field] {
+        PairTerm::reads(self)
+    }
+    fn writes(&self) -> &'static [Field] {
+        PairTerm::writes(self)
+    }
+}
+
+/// The fields of `lists`, each once, in the order first met.
+fn union<'a>(lists: impl Iterator<Item = &'a [Field]>) -> Vec<Field> {
+    let mut out: Vec<Field> = Vec::new();
+    for f in lists.flatten() {
+        if !out.contains(f) {
+            out.push(*f);
+        }
+    }
+    out
+}
+
+/// Register the pair terms, in the order their sums are applied: `name: Type = |prm| term`,
+/// where `term` is the `Option<Type>` a case's `Params` `prm` calls for. Makes `PairTerms` (a
+/// field `Option<Type>` for each), `PairSums` (one particle's sum of each), their [`TermSet`]
+/// and `PairTerms::from_case`, from the case's type `case: Type;` given first.
+#[macro_export]
+macro_rules! pair_terms {
+    (case: $case:ty; $( $(#[$doc:meta])* $name:ident: $ty:ty = |$prm:ident| $build:expr; )*) => {
+        /// The pair terms of a case; a term the case does not call for is `None`.
+        #[derive(Debug, Clone, Default)]
+        pub struct PairTerms {
+            $( $(#[$doc])* pub $name: Option<$ty>, )*
+        }
+
+        /// One particle's sum of each pair term.
+        #[derive(Debug, Clone, Copy, Default)]
+        pub struct PairSums {
+            $( $name: <$ty as $crate::physics::pair_terms::PairTerm>::Sum, )*
+        }
+
+        /// Each term's bit is `1 << TermIndex::name`.
+        #[allow(non_camel_case_types)]
+        #[repr(u8)]
+        enum TermIndex {
+            $( $name, )*
+        }
+
+        impl PairTerms {
+            /// The terms the case `prm` calls for.
+            pub fn from_case(prm: &$case) -> Self {
+                Self { $( $name: { let $prm = prm; $build }, )* }
+            }
+        }
+
+        impl $crate::physics::pair_terms::TermSet for PairTerms {
+            type Sums = PairSums;
+            const COUNT: usize = [$( stringify!($name), )*].len();
+            const LAPLACIAN: u8 = 0 $( | if <$ty as $crate::physics::pair_terms::PairTerm>::LAPLACIAN {
+                1 << TermIndex::$name as u8
+            } else {
+                0
+            } )*;
+
+            fn present(&self) -> u8 {
+                0 $( | if self.$name.is_some() { 1 << TermIndex::$name as u8 } else { 0 } )*
+            }
+
+            fn each(&self) -> Vec<&dyn $crate::physics::pair_terms::TermInfo> {
+                let mut out: Vec<&dyn $crate::physics::pair_terms::TermInfo> = Vec::new();
+                $( if let Some(t) = &self.$name { out.push(t); } )*
+                out
+            }
+
+            #[inline(always)]
+            fn record(
+                &self,
+                p: &$crate::particles::Particles,
+                j: usize,
+                rec: &mut $crate::physics::pair_terms::Record,
+            ) {
+                $( if let Some(t) = &self.$name {
+                    $crate::physics::pair_terms::PairTerm::record(t, p, j, rec);
+                } )*
+            }
+
+            #[inline(always)]
+            fn mirrors_near(&self, x: &$crate::math::Vector) -> u8 {
+                0 $( | self.$name.as_ref().map_or(0, |t| {
+                    $crate::physics::pair_terms::PairTerm::mirrors_near(t, x)
+                }) )*
+            }
+
+            #[inline(always)]
+            unsafe fn add<const TERMS: u8, const INTERIOR: bool>(
+                &self,
+                pair: &$crate::physics::pair_terms::PairAt,
+                mut sum_i: Option<&mut PairSums>,
+                mut sum_j: Option<&mut PairSums>,
+                wall_heat: &mut [$crate::exact_sum::ExactSum],
+            ) {
+                $( if TERMS & (1 << TermIndex::$name as u8) != 0 {
+                    // SAFETY: the caller's `TERMS` is `present()`, of which this term is one.
+                    let t = unsafe { self.$name.as_ref().unwrap_unchecked() };
+                    $crate::physics::pair_terms::PairTerm::add::<INTERIOR>(
+                        t,
+                        pair,
+                        sum_i.as_deref_mut().map(|s| &mut s.$name),
+                        sum_j.as_deref_mut().map(|s| &mut s.$name),
+                        wall_heat,
+                    );
+                } )*
+            }
+
+            #[inline(always)]
+            fn apply(&self, i: usize, sums: PairSums, p: &mut $crate::particles::Particles) {
+                $( if let Some(t) = &self.$name {
+                    $crate::physics::pair_terms::PairTerm::apply(t, i, sums.$name, p);
+                } )*
+            }
+
+            fn push_bits(sums: &PairSums, out: &mut Vec<u64>) {
+                $( $crate::physics::pair_terms::SumValue::push_bits(&sums.$name, out); )*
+            }
+
+            fn sums_any(sums: &PairSums, bit: u8) -> bool {
+                let mut bits = Vec::new();
+                $( if bit == 1 << TermIndex::$name as u8 {
+                    $crate::physics::pair_terms::SumValue::push_bits(&sums.$name, &mut bits);
+                } )*
+                bits.iter().any(|&b| f64::from_bits(b) != 0.0)
+            }
+
+            fn subset(&self, set: u8) -> Self {
+                Self { $( $name: self.$name.clone().filter(|_| set & (1 << TermIndex::$name as u8) != 0), )* }
+            }
+        }
+    };
+}
+
+/// Scratch space of `TermSet::evaluate`, kept between evaluations so that its memory is
 /// reused rather than allocated every step: the gathered records, each particle's mirrored
-/// walls within the support (`Conduction::mirrors_near`; zero without them), whether it is an
-/// owned fluid particle away from them, and the sums of the owned particles (all zero between
-/// evaluations), those of artificial viscosity apart, and only where it is on.
-#[derive(Debug, Clone, Default)]
-pub struct PairScratch {
-    gathered: Vec<Gathered>,
+/// walls within the support (`PairTerm::mirrors_near`; zero without them), whether it is an
+/// owned fluid particle away from them, and the sums `S` of the owned particles (all zero
+/// between evaluations).
+#[derive(Debug, Clone)]
+pub struct PairScratch<S> {
+    gathered: Vec<Record>,
     mirror_mask: Vec<u8>,
     interior: Vec<bool>,
-    sums: Vec<Sums>,
-    a_av: Vec<Vector>,
+    sums: Vec<S>,
+}
+
+impl<S> Default for PairScratch<S> {
+    fn default() -> Self {
+        Self {
+            gathered: Vec::new(),
+            mirror_mask: Vec::new(),
+            interior: Vec::new(),
+            sums: Vec::new(),
+        }
+    }
 }
 
 /// What a row's pass reads besides the sums.
-struct PairInputs<'a> {
-    gathered: &'a [Gathered],
-    mirror_mask: &'a [u8],
+pub struct PairInputs<'a> {
+    gathered: &'a [Record],
+    /// Each particle's mirrored walls within the support (`PairTerm::mirrors_near`).
+    pub mirror_mask: &'a [u8],
     interior: &'a [bool],
-    kind: &'a [Kind],
-    cond: Option<&'a [f64]>,
+    /// Each particle's kind.
+    pub kind: &'a [Kind],
+    /// Each particle's conductivity (W/(m K)), where the particles carry one.
+    pub cond: Option<&'a [f64]>,
     n_owned: usize,
     /// eta^2 of the second-derivative sums (m^2).
     e2: f64,
+    /// The kernel's F(r) = (dW/dr)/r, for pairs beyond the neighbour lists (conduction's
+    /// mirror images), called through a pointer: the passes are compiled for each term set and
+    /// instruction set, not for each kernel.
+    pub kernel_f: &'a dyn Fn(f64) -> f64,
 }
 
-/// The terms of a case, one bit each (`PairTerms::present`). A bit set is the const parameter
-/// of the passes over the rows (`PairTerms::rows`), compiled once for each set, so that a term
-/// the case does not call for costs no test in a pair, and one it calls for no test of whether
-/// it is there.
-const SHIFTING: u8 = 1;
-const PRESSURE: u8 = 2;
-const VISCOUS: u8 = 4;
-const ARTIFICIAL_VISCOSITY: u8 = 8;
-const CONDUCTION: u8 = 16;
-
-/// Pair (i, j)'s parts of the terms (`PairTerms::parts`).
-struct Parts {
-    /// i's part of shifting, pressure and viscosity (its heat stays zero: that is the
-    /// conduction of the rows).
-    of_i: Sums,
-    /// j's part of shifting.
-    grad_c_j: Vector,
-    /// i's part of the artificial viscosity, for an approaching pair.
-    a_av: Option<Vector>,
-    /// The second-derivative sums' pair factor (`physics::laplacian_factor`) and 1/(n_i n_j).
-    lap: f64,
-    inv_nn: f64,
+/// What a row's pass adds to: the sums of the owned particles and the wall heat.
+struct Accumulators<'a, S> {
+    sums: &'a mut [S],
+    wall_heat: &'a mut [ExactSum],
 }
 
-/// Call `$body` with `$t` the const of the term set `$terms` (one arm per set of the five bits).
+/// Pair (i, j) as every term sees it.
+pub struct PairAt<'a> {
+    /// r_ij = x_i - x_j (m).
+    pub r: Vector,
+    /// |r_ij|^2 (m^2).
+    pub d2: f64,
+    /// W_ij (1/m^d).
+    pub w: f64,
+    /// F_ij = (dW/dr)/r at |r_ij| (1/m^(d+2)).
+    pub f: f64,
+    /// The second-derivative sums' pair factor (`physics::laplacian_factor`); zero unless a
+    /// term takes it (`PairTerm::LAPLACIAN`).
+    pub lap: f64,
+    /// 1/(n_i n_j) (m^2d); zero unless a term takes it.
+    pub inv_nn: f64,
+    /// i's record.
+    pub me: &'a Record,
+    /// j's record.
+    pub other: &'a Record,
+    /// i's index.
+    pub i: usize,
+    /// j's index.
+    pub j: usize,
+    /// The row's inputs (kinds, mirrored walls, conductivities, the kernel).
+    pub inputs: &'a PairInputs<'a>,
+}
+
+/// Call `$body` with `$t` the const of the term set `$terms` (one arm per set of five bits).
 macro_rules! with_term_set {
     ($terms:expr, $t:ident => $body:expr) => {
         with_term_set!(@arms $terms, $t, $body; 0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 26 27 28 29 30 31)
@@ -98,494 +409,215 @@ macro_rules! with_term_set {
     };
 }
 
-/// A particle's sum of each term over its pairs (or one pair's part of them) but artificial
-/// viscosity: grad C of shifting, m a of the pressure and viscous forces, m dU/dt of
-/// conduction. The sum of artificial viscosity, a, is kept apart (`PairScratch::a_av`), so that
-/// the cases without it, most of them, hold no place for it.
-#[derive(Debug, Clone, Copy, Default)]
-struct Sums {
-    grad_c: Vector,
-    a_p: Vector,
-    a_v: Vector,
-    heat: f64,
+/// The most terms `with_term_set!` has arms for.
+const MOST_TERMS: usize = 5;
+
+/// Add every row's terms to the sums, row after row in the global order, in runs of interior
+/// rows and of the others, each in the pass compiled for the terms present; return how many
+/// rows the interior pass took.
+fn sum_rows<S: TermSet>(
+    terms: &S,
+    nb: &Neighbours,
+    inputs: &PairInputs,
+    acc: &mut Accumulators<S::Sums>,
+) -> usize {
+    const { assert!(S::COUNT <= MOST_TERMS, "more terms than with_term_set! has bits") };
+    let (rows, set) = (nb.order().len(), terms.present());
+    let (mut row, mut interior) = (0, 0);
+    while row < rows {
+        let end = with_term_set!(set, T => rows_of::<S, T, true>(terms, nb, row, inputs, acc));
+        interior += end - row;
+        row = with_term_set!(set, T => rows_of::<S, T, false>(terms, nb, end, inputs, acc));
+    }
+    interior
 }
 
-impl Sums {
-    /// Add pair (i, j)'s parts `part` to i's sums (conduction apart).
-    #[inline(always)]
-    fn add(&mut self, part: &Sums) {
-        self.grad_c += part.grad_c;
-        self.a_p += part.a_p;
-        self.a_v += part.a_v;
+/// Add the terms `TERMS` (`present`) of the rows from `first` on that are interior
+/// (`INTERIOR`) or not, up to the first row of the other kind, to the sums of their particles
+/// and partners; return that row (or the row count). An interior row is an owned fluid
+/// particle's with owned fluid partners, none near a mirrored wall: most rows are, and their
+/// pass has no test of either end. Each pass is compiled for each term set and instruction
+/// set.
+fn rows_of<S: TermSet, const TERMS: u8, const INTERIOR: bool>(
+    terms: &S,
+    nb: &Neighbours,
+    first: usize,
+    inputs: &PairInputs,
+    acc: &mut Accumulators<S::Sums>,
+) -> usize {
+    // SAFETY: `isa()` takes only a set the CPU has.
+    #[cfg(target_arch = "x86_64")]
+    match crate::simd::isa() {
+        crate::simd::Isa::Avx512 => {
+            return unsafe { rows_avx512::<S, TERMS, INTERIOR>(terms, nb, first, inputs, acc) }
+        }
+        crate::simd::Isa::Avx2 => {
+            return unsafe { rows_avx2::<S, TERMS, INTERIOR>(terms, nb, first, inputs, acc) }
+        }
+        crate::simd::Isa::Scalar => {}
     }
-
-    /// Add pair (j, i)'s parts to j's sums from pair (i, j)'s: the negatives of the
-    /// antisymmetric terms, and j's own shifting part `part.grad_c`.
-    #[inline(always)]
-    fn add_as_partner(&mut self, part: &Sums) {
-        self.grad_c += part.grad_c;
-        self.a_p -= part.a_p;
-        self.a_v -= part.a_v;
-    }
+    rows_with::<S, TERMS, INTERIOR>(terms, nb, first, inputs, acc)
 }
 
-impl PairTerms {
-    /// Names of the terms present, in the order their sums are applied.
-    pub fn effects(&self) -> Vec<&'static str> {
-        [
-            (self.shifting.is_some(), "particle_shifting"),
-            (self.pressure.is_some(), "pressure_force"),
-            (self.viscous.is_some(), "viscous_force"),
-            (self.artificial_viscosity.is_some(), "artificial_viscosity"),
-            (self.conduction.is_some(), "heat_conduction"),
-        ]
-        .into_iter()
-        .filter_map(|(on, name)| on.then_some(name))
-        .collect()
-    }
+/// `rows_with` compiled for AVX-512, whose 32 vector registers hold the sums that otherwise
+/// go to memory every pair; bitwise the same results (no contraction into fused
+/// multiply-adds).
+///
+/// # Safety
+/// The CPU must have AVX-512 F and VL and POPCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,popcnt")]
+unsafe fn rows_avx512<S: TermSet, const TERMS: u8, const INTERIOR: bool>(
+    terms: &S,
+    nb: &Neighbours,
+    first: usize,
+    inputs: &PairInputs,
+    acc: &mut Accumulators<S::Sums>,
+) -> usize {
+    rows_with::<S, TERMS, INTERIOR>(terms, nb, first, inputs, acc)
+}
 
-    /// The terms present, as bits.
-    fn present(&self) -> u8 {
-        [
-            (self.shifting.is_some(), SHIFTING),
-            (self.pressure.is_some(), PRESSURE),
-            (self.viscous.is_some(), VISCOUS),
-            (self.artificial_viscosity.is_some(), ARTIFICIAL_VISCOSITY),
-            (self.conduction.is_some(), CONDUCTION),
-        ]
-        .into_iter()
-        .filter_map(|(on, bit)| on.then_some(bit))
-        .fold(0, |set, bit| set | bit)
-    }
+/// `rows_with` compiled for AVX2 (three-operand instructions, 256-bit vectors); bitwise the
+/// same results.
+///
+/// # Safety
+/// The CPU must have AVX2 and POPCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn rows_avx2<S: TermSet, const TERMS: u8, const INTERIOR: bool>(
+    terms: &S,
+    nb: &Neighbours,
+    first: usize,
+    inputs: &PairInputs,
+    acc: &mut Accumulators<S::Sums>,
+) -> usize {
+    rows_with::<S, TERMS, INTERIOR>(terms, nb, first, inputs, acc)
+}
 
-    /// Fields of neighbours the terms read.
-    pub fn reads(&self) -> Vec<Field> {
-        let mut f = vec![Field::NumberDensity];
-        if self.pressure.is_some() {
-            f.push(Field::Pressure);
-        }
-        if self.viscous.is_some() || self.artificial_viscosity.is_some() {
-            f.push(Field::Velocity);
-        }
-        if self.conduction.is_some() {
-            f.extend([Field::Temperature, Field::Conductivity]);
-        }
-        f
-    }
-
-    /// Fields the terms write on owned particles.
-    pub fn writes(&self) -> Vec<Field> {
-        let mut f = Vec::new();
-        if self.shifting.is_some() {
-            f.push(Field::Shift);
-        }
-        if self.pressure.is_some() || self.viscous.is_some() || self.artificial_viscosity.is_some()
+/// The pass of `rows_of` itself.
+#[inline(always)]
+fn rows_with<S: TermSet, const TERMS: u8, const INTERIOR: bool>(
+    terms: &S,
+    nb: &Neighbours,
+    first: usize,
+    inputs: &PairInputs,
+    acc: &mut Accumulators<S::Sums>,
+) -> usize {
+    // What makes the unchecked indexing of the interior rows sound: one sum per owned
+    // particle, and a record for every particle (`gather`).
+    assert!(
+        acc.sums.len() == inputs.n_owned && inputs.n_owned <= inputs.gathered.len(),
+        "sums for the owned particles, records for all"
+    );
+    // A term missing from `TERMS` would be left out without a word, and one of `TERMS` that
+    // is not there would be read (`TermSet::add`).
+    assert_eq!(TERMS, terms.present(), "the pass for the terms present");
+    for (row, &i) in nb.order().iter().enumerate().skip(first) {
+        let i = i as usize;
+        if (inputs.interior[i]
+            && nb.partners(row).iter().fold(true, |all, &j| all & inputs.interior[j as usize]))
+            != INTERIOR
         {
-            f.push(Field::Acceleration);
+            return row;
         }
-        if self.conduction.is_some() {
-            f.push(Field::EnergyRate);
-        }
-        f
+        // SAFETY: `TERMS` is `present()` (asserted above).
+        unsafe { row_of::<S, TERMS, INTERIOR>(terms, i, nb.row(row), inputs, acc) };
     }
+    nb.order().len()
+}
 
-    /// Sum every term over the pairs of each owned fluid particle: set the shifting
-    /// direction, add the forces to the acceleration and the heating to dU/dt, and add each
-    /// isothermal wall group's heat flow into the fluid to `wall_heat`.
-    pub fn evaluate<K: Kernel>(
-        &self,
-        kernel: &K,
-        p: &mut Particles,
-        nb: &Neighbours,
-        wall_heat: &mut [ExactSum],
-        scratch: &mut PairScratch,
-    ) {
-        self.gather(p, scratch);
-        let PairScratch { gathered, mirror_mask, interior, sums, a_av } = scratch;
-        // The sums are zero between evaluations (the last one took them), so only new places
-        // need zeros.
-        sums.resize(p.n_owned, Sums::default());
-        a_av.resize(
-            if self.artificial_viscosity.is_some() { p.n_owned } else { 0 },
-            Vector::zeros(),
-        );
-        let Particles { n_owned, kind, acc, energy_rate, shift, conductivity, .. } = p;
-        let view = PairInputs {
-            gathered,
-            mirror_mask,
-            interior,
-            kind,
-            cond: conductivity.as_deref(),
-            n_owned: *n_owned,
-            e2: eta2(kernel.h()),
-        };
-        self.sum_rows(&|r| kernel.w_and_f(r).1, nb, &view, sums, a_av, wall_heat);
-        let kind = view.kind;
-        for i in (0..*n_owned).filter(|&i| kind[i] == FLUID) {
-            let s = std::mem::take(&mut sums[i]);
-            let a_av = if self.artificial_viscosity.is_some() {
-                std::mem::take(&mut a_av[i])
-            } else {
-                Vector::zeros()
-            };
-            if let Some(sh) = &self.shifting {
-                shift.as_mut().expect("shift field")[i] = sh.direction(s.grad_c);
-            }
-            if let Some(acc) = acc {
-                if let Some(pf) = &self.pressure {
-                    acc[i] += s.a_p / pf.mass;
-                }
-                if let Some(v) = &self.viscous {
-                    acc[i] += s.a_v / v.mass;
-                }
-                if self.artificial_viscosity.is_some() {
-                    acc[i] += a_av;
-                }
-            }
-            if let Some(c) = &self.conduction {
-                energy_rate.as_mut().expect("energy rate field")[i] += s.heat / c.mass;
-            }
+/// Add the terms `TERMS` of particle i's row `pairs` to i's sums (if i is an owned fluid
+/// particle) and to each partner's (if it is one). `INTERIOR`: i and every partner are owned
+/// fluid particles away from mirrored walls, so neither end needs a test and a partner's index
+/// needs no bounds check.
+///
+/// # Safety
+/// `TERMS` must be `terms.present()` (`TermSet::add`).
+#[inline(always)]
+unsafe fn row_of<S: TermSet, const TERMS: u8, const INTERIOR: bool>(
+    terms: &S,
+    i: usize,
+    pairs: impl Iterator<Item = Pair>,
+    inputs: &PairInputs,
+    acc: &mut Accumulators<S::Sums>,
+) {
+    let is_target = |i: usize| INTERIOR || (i < inputs.n_owned && inputs.kind[i] == FLUID);
+    let i_target = is_target(i);
+    let me = &inputs.gathered[i];
+    // i's sums so far (from the rows before) in registers while its row adds to them in
+    // order; no other pair of the row touches them.
+    let mut mine = if i_target { acc.sums[i] } else { S::Sums::default() };
+    for Pair { j, w, f } in pairs {
+        let j_target = is_target(j);
+        if !i_target && !j_target {
+            continue;
         }
-    }
-
-    /// Add every row's terms to the sums, row after row in the global order, in runs of interior
-    /// rows and of the others, each in the pass compiled for the terms present; return how many
-    /// rows the interior pass took. `kernel_f`: the kernel's F(r) (for conduction's mirror
-    /// pairs); `a_av`: the sums of artificial viscosity (empty without it).
-    fn sum_rows(
-        &self,
-        kernel_f: &dyn Fn(f64) -> f64,
-        nb: &Neighbours,
-        view: &PairInputs,
-        sums: &mut [Sums],
-        a_av: &mut [Vector],
-        wall_heat: &mut [ExactSum],
-    ) -> usize {
-        let (rows, terms) = (nb.order().len(), self.present());
-        let (mut row, mut interior) = (0, 0);
-        while row < rows {
-            let end = with_term_set!(terms, T => self.rows::<T, true>(kernel_f, nb, row, view, sums, a_av, wall_heat));
-            interior += end - row;
-            row = with_term_set!(terms, T => self.rows::<T, false>(kernel_f, nb, end, view, sums, a_av, wall_heat));
-        }
-        interior
-    }
-
-    /// Pair (i, j)'s parts of the terms for which `on` is true, from i's and j's records and
-    /// the pair's kernel values.
-    #[inline(always)]
-    fn parts(
-        &self,
-        on: impl Fn(u8) -> bool,
-        me: &Gathered,
-        other: &Gathered,
-        w: f64,
-        f: f64,
-        e2: f64,
-    ) -> Parts {
+        let other = partner::<INTERIOR, _>(inputs.gathered, j);
         let r = me.x - other.x;
         // The same number as the neighbour search's squared distance: the same positions (they
         // do not move between the search and the pair terms), and the squares of the same
         // differences summed in the same order (`simd::Filter`; a test there checks it).
         let d2 = r.norm_squared();
-        let (lap, inv_nn) = if on(VISCOUS | CONDUCTION) {
-            (laplacian_factor(d2, f, e2), me.inv_n * other.inv_n)
+        let (lap, inv_nn) = if TERMS & S::LAPLACIAN != 0 {
+            (laplacian_factor(d2, f, inputs.e2), me.inv_n * other.inv_n)
         } else {
             (0.0, 0.0)
         };
-        let mut of_i = Sums::default();
-        let mut grad_c_j = Vector::zeros();
-        if on(SHIFTING) {
-            let s = self.shifting.expect("shifting is on");
-            let weight = s.weight(w, f);
-            of_i.grad_c = Shifting::pair(r, weight, other.inv_n);
-            grad_c_j = Shifting::pair(-r, weight, me.inv_n);
-        }
-        if on(PRESSURE) {
-            of_i.a_p = PressureForce::pair(r, f, me.q, other.q);
-        }
-        if on(VISCOUS) {
-            of_i.a_v = self.viscous.expect("viscosity is on").pair(lap, inv_nn, me.v - other.v);
-        }
-        let a_av = if on(ARTIFICIAL_VISCOSITY) {
-            self.artificial_viscosity.expect("artificial viscosity is on").pair(
-                r,
-                d2,
-                f,
-                me.n,
-                other.n,
-                me.v - other.v,
-            )
-        } else {
-            None
-        };
-        Parts { of_i, grad_c_j, a_av, lap, inv_nn }
+        let pair = PairAt { r, d2, w, f, lap, inv_nn, me, other, i, j, inputs };
+        let sum_j = if j_target { Some(partner_mut::<INTERIOR, _>(acc.sums, j)) } else { None };
+        let sum_i = if i_target { Some(&mut mine) } else { None };
+        // SAFETY: the caller's `TERMS` is `present()`.
+        unsafe { terms.add::<TERMS, INTERIOR>(&pair, sum_i, sum_j, acc.wall_heat) };
     }
-
-    /// Add the terms `TERMS` (`present`) of the rows from `first` on that are interior
-    /// (`INTERIOR`) or not, up to the first row of the other kind, to the sums of their particles
-    /// and partners; return that row (or the row count). An interior row is an owned fluid
-    /// particle's with owned fluid partners, none near a mirrored wall: most rows are, and their
-    /// pass has no test of either end. Each pass is compiled for each term set and instruction
-    /// set (not for each kernel: `kernel_f`, used only by the mirror pairs of conduction, is
-    /// called through a pointer).
-    #[allow(clippy::too_many_arguments)]
-    fn rows<const TERMS: u8, const INTERIOR: bool>(
-        &self,
-        kernel_f: &dyn Fn(f64) -> f64,
-        nb: &Neighbours,
-        first: usize,
-        v: &PairInputs,
-        sums: &mut [Sums],
-        a_av: &mut [Vector],
-        wall_heat: &mut [ExactSum],
-    ) -> usize {
-        // SAFETY: `isa()` takes only a set the CPU has.
-        #[cfg(target_arch = "x86_64")]
-        match crate::simd::isa() {
-            crate::simd::Isa::Avx512 => {
-                return unsafe {
-                    self.rows_avx512::<TERMS, INTERIOR>(
-                        kernel_f, nb, first, v, sums, a_av, wall_heat,
-                    )
-                }
-            }
-            crate::simd::Isa::Avx2 => {
-                return unsafe {
-                    self.rows_avx2::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
-                }
-            }
-            crate::simd::Isa::Scalar => {}
-        }
-        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
+    if i_target {
+        acc.sums[i] = mine;
     }
+}
 
-    /// `rows_with` compiled for AVX-512, whose 32 vector registers hold the sums that otherwise
-    /// go to memory every pair; bitwise the same results (no contraction into fused
-    /// multiply-adds).
-    ///
-    /// # Safety
-    /// The CPU must have AVX-512 F and VL and POPCNT.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx512vl,popcnt")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn rows_avx512<const TERMS: u8, const INTERIOR: bool>(
-        &self,
-        kernel_f: &dyn Fn(f64) -> f64,
-        nb: &Neighbours,
-        first: usize,
-        v: &PairInputs,
-        sums: &mut [Sums],
-        a_av: &mut [Vector],
-        wall_heat: &mut [ExactSum],
-    ) -> usize {
-        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
-    }
-
-    /// `rows_with` compiled for AVX2 (three-operand instructions, 256-bit vectors); bitwise the
-    /// same results.
-    ///
-    /// # Safety
-    /// The CPU must have AVX2 and POPCNT.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,popcnt")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn rows_avx2<const TERMS: u8, const INTERIOR: bool>(
-        &self,
-        kernel_f: &dyn Fn(f64) -> f64,
-        nb: &Neighbours,
-        first: usize,
-        v: &PairInputs,
-        sums: &mut [Sums],
-        a_av: &mut [Vector],
-        wall_heat: &mut [ExactSum],
-    ) -> usize {
-        self.rows_with::<TERMS, INTERIOR>(kernel_f, nb, first, v, sums, a_av, wall_heat)
-    }
-
-    /// The pass of `rows` itself.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn rows_with<const TERMS: u8, const INTERIOR: bool>(
-        &self,
-        kernel_f: &dyn Fn(f64) -> f64,
-        nb: &Neighbours,
-        first: usize,
-        v: &PairInputs,
-        sums: &mut [Sums],
-        a_av: &mut [Vector],
-        wall_heat: &mut [ExactSum],
-    ) -> usize {
-        // What makes the unchecked indexing of the interior rows sound: one sum per owned
-        // particle (of artificial viscosity too, where it is on), and a record for every
-        // particle (`gather`).
-        assert!(
-            sums.len() == v.n_owned && v.n_owned <= v.gathered.len(),
-            "sums for the owned particles, records for all"
-        );
-        assert!(
-            TERMS & ARTIFICIAL_VISCOSITY == 0 || a_av.len() == v.n_owned,
-            "sums of artificial viscosity for the owned particles"
-        );
-        // A term missing from `TERMS` would be left out without a word.
-        debug_assert_eq!(TERMS, self.present(), "the pass for the terms present");
-        for (row, &i) in nb.order().iter().enumerate().skip(first) {
-            let i = i as usize;
-            if (v.interior[i]
-                && nb.partners(row).iter().fold(true, |all, &j| all & v.interior[j as usize]))
-                != INTERIOR
-            {
-                return row;
-            }
-            self.row::<TERMS, INTERIOR>(kernel_f, i, nb.row(row), v, sums, a_av, wall_heat);
-        }
-        nb.order().len()
-    }
-
-    /// Add the terms `TERMS` of particle i's row `pairs` to i's sums (if i is an owned fluid
-    /// particle) and to each partner's (if it is one), artificial viscosity to `a_av`, with the
-    /// wall heat and the mirror pairs of conduction (`kernel_f`: the kernel's F(r)).
-    /// `INTERIOR`: i and every partner are owned fluid particles away from mirrored walls, so
-    /// neither end needs a test and a partner's index needs no bounds check.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn row<const TERMS: u8, const INTERIOR: bool>(
-        &self,
-        kernel_f: &dyn Fn(f64) -> f64,
-        i: usize,
-        pairs: impl Iterator<Item = Pair>,
-        v: &PairInputs,
-        sums: &mut [Sums],
-        a_av: &mut [Vector],
-        wall_heat: &mut [ExactSum],
-    ) {
-        let on = |bits: u8| TERMS & bits != 0;
-        let conduction = self.conduction.as_ref().filter(|_| on(CONDUCTION));
-        let is_target = |i: usize| INTERIOR || (i < v.n_owned && v.kind[i] == FLUID);
-        let i_target = is_target(i);
-        let me = &v.gathered[i];
-        // i's sums so far (from the rows before) in registers while its row adds to them in
-        // order; no other pair of the row touches them.
-        let mut mine = if i_target { sums[i] } else { Sums::default() };
-        let mut mine_av =
-            if i_target && on(ARTIFICIAL_VISCOSITY) { a_av[i] } else { Vector::zeros() };
-        for Pair { j, w, f } in pairs {
-            let j_target = is_target(j);
-            if !i_target && !j_target {
-                continue;
-            }
-            let other = partner::<INTERIOR, _>(v.gathered, j);
-            let parts = self.parts(on, me, other, w, f, v.e2);
-            if i_target {
-                mine.add(&parts.of_i);
-            }
-            if j_target {
-                partner_mut::<INTERIOR, _>(sums, j)
-                    .add_as_partner(&Sums { grad_c: parts.grad_c_j, ..parts.of_i });
-            }
-            if let Some(a) = parts.a_av {
-                if i_target {
-                    mine_av += a;
-                }
-                if j_target {
-                    *partner_mut::<INTERIOR, _>(a_av, j) -= a;
-                }
-            }
-            if let Some(c) = conduction {
-                let (k_ij, t_ij) = (c.k_ij(v.cond, i, j), me.t - other.t);
-                if INTERIOR {
-                    // Both fluid, away from mirrored walls: no wall heat, no mirror pairs.
-                    let heat = Conduction::pair(k_ij, t_ij, parts.lap, parts.inv_nn);
-                    mine.heat += heat;
-                    partner_mut::<INTERIOR, _>(sums, j).heat -= heat;
-                } else {
-                    if i_target {
-                        c.add_pair(
-                            kernel_f,
-                            &mut mine.heat,
-                            wall_heat,
-                            v.kind[j],
-                            v.mirror_mask[i],
-                            &me.x,
-                            &other.x,
-                            k_ij,
-                            t_ij,
-                            parts.lap,
-                            parts.inv_nn,
-                        );
-                    }
-                    if j_target {
-                        c.add_pair(
-                            kernel_f,
-                            &mut sums[j].heat,
-                            wall_heat,
-                            v.kind[i],
-                            v.mirror_mask[j],
-                            &other.x,
-                            &me.x,
-                            k_ij,
-                            -t_ij,
-                            parts.lap,
-                            parts.inv_nn,
-                        );
-                    }
-                }
-            }
-        }
-        if i_target {
-            sums[i] = mine;
-            if on(ARTIFICIAL_VISCOSITY) {
-                a_av[i] = mine_av;
-            }
-        }
-    }
-
-    /// The fields the terms read of every particle (halo included), one record each, the
-    /// mirrored walls near each, and which are owned fluid particles away from them, into
-    /// `scratch`.
-    fn gather(&self, p: &Particles, scratch: &mut PairScratch) {
-        scratch.mirror_mask.clear();
-        scratch.mirror_mask.extend(
-            p.pos.iter().map(|x| self.conduction.as_ref().map_or(0, |c| c.mirrors_near(x))),
-        );
-        scratch.interior.clear();
-        scratch.interior.extend(
-            (0..p.len())
-                .map(|j| j < p.n_owned && p.kind[j] == FLUID && scratch.mirror_mask[j] == 0),
-        );
-        let out = &mut scratch.gathered;
-        out.clear();
-        out.extend((0..p.len()).map(|j| Gathered {
+/// The fields the terms read of every particle (halo included), one record each, the
+/// mirrored walls near each, and which are owned fluid particles away from them, into
+/// `scratch`.
+fn gather<S: TermSet>(terms: &S, p: &Particles, scratch: &mut PairScratch<S::Sums>) {
+    scratch.mirror_mask.clear();
+    scratch.mirror_mask.extend(p.pos.iter().map(|x| terms.mirrors_near(x)));
+    scratch.interior.clear();
+    scratch.interior.extend(
+        (0..p.len()).map(|j| j < p.n_owned && p.kind[j] == FLUID && scratch.mirror_mask[j] == 0),
+    );
+    let out = &mut scratch.gathered;
+    out.clear();
+    out.extend((0..p.len()).map(|j| {
+        let mut rec = Record {
             x: p.pos[j],
             v: p.vel.as_ref().map_or(Vector::zeros(), |v| v[j]),
             n: p.n[j],
             // 1/n once per particle, so that no pair term divides by n.
             inv_n: 1.0 / p.n[j],
-            q: self.pressure.map_or(0.0, |pf| {
-                pf.p_over_n2(p.p.as_ref().expect("pressure field")[j], p.n[j], p.pos[j].y)
-            }),
+            q: 0.0,
             t: p.temp.as_ref().map_or(0.0, |t| t[j]),
-        }));
-    }
+        };
+        terms.record(p, j, &mut rec);
+        rec
+    }));
 }
 
 /// What the pair terms read of a particle, in one cache line, so that a pair loads one record
 /// of its neighbour rather than a value from each field.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]
-struct Gathered {
+pub struct Record {
     /// Position (m).
-    x: Vector,
+    pub x: Vector,
     /// Velocity (m/s); zero without flow.
-    v: Vector,
+    pub v: Vector,
     /// Number density n (1/m^d).
-    n: f64,
+    pub n: f64,
     /// 1/n (m^d).
-    inv_n: f64,
+    pub inv_n: f64,
     /// p/n^2 of the pressure force (or p'/n^2 with a hydrostatic split); zero without it.
-    q: f64,
+    pub q: f64,
     /// Temperature (K); zero without heat.
-    t: f64,
+    pub t: f64,
 }
 
 /// Partner j's entry of `entries`, without a bounds check in an interior row (`UNCHECKED`).
@@ -619,6 +651,7 @@ mod tests {
     use super::*;
     use crate::domain::SerialDomain;
     use crate::kernel::WendlandC2;
+    use crate::pipeline::{PairSums, PairTerms};
     use crate::solver::Solver;
 
     /// Every term on: shifting, pressure, viscosity, artificial viscosity and conduction with a
@@ -668,8 +701,8 @@ mod tests {
 
     /// `sum_rows`, which takes runs of interior rows through their own pass and the other rows
     /// through the general one, each compiled for the instruction set the CPU has, sums bitwise
-    /// what the general row (compiled for the baseline) sums over every row, for each of the 32
-    /// sets of the five terms, on jittered particles with random velocities and temperatures.
+    /// what the general row (compiled for the baseline) sums over every row, for each set of
+    /// the registered terms, on jittered particles with random velocities and temperatures.
     #[test]
     fn sum_rows_sums_what_the_general_row_sums_for_every_term_set() {
         let (_, prm) = crate::params::load(EVERY_TERM, &[]).expect("case is valid");
@@ -687,50 +720,21 @@ mod tests {
         let s = Solver::new(prm.clone(), p, SerialDomain).expect("solver");
         let (p, kernel) = (&s.p, WendlandC2::new(prm.h));
         let nb = Neighbours::build(&kernel, &p.pos, &p.gid, &p.kind, p.n_owned, prm.origin());
-        let every = PairTerms {
-            shifting: Some(Shifting {
-                a: prm.shifting,
-                h: prm.h,
-                inv_w_dx: 1.0 / kernel.w(prm.dx),
-            }),
-            pressure: Some(PressureForce { mass: prm.mass, split: prm.hydrostatic_split() }),
-            viscous: Some(ViscousForce::new(prm.mass, prm.mu * prm.laplacian_scale)),
-            artificial_viscosity: Some(ArtificialViscosity::new(
-                prm.artificial_viscosity,
-                prm.c0,
-                prm.h,
-            )),
-            conduction: Some(Conduction::new(
-                prm.mass,
-                prm.k,
-                prm.laplacian_scale,
-                prm.h,
-                prm.support,
-                &prm.walls,
-                prm.mirror_adiabatic,
-            )),
-        };
+        let every = PairTerms::from_case(&prm);
+        let all_sets = 1u8 << PairTerms::COUNT;
+        assert_eq!(every.present(), all_sets - 1, "the case calls for every term");
         assert!(p.conductivity.is_some(), "a conductivity field");
-        let bits = |sums: &[Sums], a_av: &[Vector]| -> Vec<u64> {
-            let sums = sums.iter().flat_map(|s| {
-                [s.grad_c, s.a_p, s.a_v].into_iter().flat_map(|v| [v.x, v.y]).chain([s.heat])
-            });
-            sums.chain(a_av.iter().flat_map(|a| [a.x, a.y])).map(f64::to_bits).collect()
+        let bits = |sums: &[PairSums]| -> Vec<u64> {
+            let mut out = Vec::new();
+            sums.iter().for_each(|s| PairTerms::push_bits(s, &mut out));
+            out
         };
-        for set in 0..32u8 {
-            let on = |bit: u8| set & bit != 0;
-            let terms = PairTerms {
-                shifting: every.shifting.filter(|_| on(SHIFTING)),
-                pressure: every.pressure.filter(|_| on(PRESSURE)),
-                viscous: every.viscous.filter(|_| on(VISCOUS)),
-                artificial_viscosity: every
-                    .artificial_viscosity
-                    .filter(|_| on(ARTIFICIAL_VISCOSITY)),
-                conduction: every.conduction.clone().filter(|_| on(CONDUCTION)),
-            };
+        for set in 0..all_sets {
+            let terms = every.subset(set);
             assert_eq!(terms.present(), set);
             let mut scratch = PairScratch::default();
-            terms.gather(p, &mut scratch);
+            gather(&terms, p, &mut scratch);
+            let kernel_f = |r: f64| kernel.w_and_f(r).1;
             let view = PairInputs {
                 gathered: &scratch.gathered,
                 mirror_mask: &scratch.mirror_mask,
@@ -739,49 +743,37 @@ mod tests {
                 cond: p.conductivity.as_deref(),
                 n_owned: p.n_owned,
                 e2: eta2(prm.h),
+                kernel_f: &kernel_f,
             };
             let groups = prm.walls.len();
-            let av_len = if on(ARTIFICIAL_VISCOSITY) { p.n_owned } else { 0 };
-            let (mut sums, mut a_av, mut heat) = (
-                vec![Sums::default(); p.n_owned],
-                vec![Vector::zeros(); av_len],
-                vec![ExactSum::new(1.0); groups],
+            let (mut sums, mut heat) =
+                (vec![PairSums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
+            let taken = sum_rows(
+                &terms,
+                &nb,
+                &view,
+                &mut Accumulators { sums: &mut sums, wall_heat: &mut heat },
             );
-            let kernel_f = |r: f64| kernel.w_and_f(r).1;
-            let taken = terms.sum_rows(&kernel_f, &nb, &view, &mut sums, &mut a_av, &mut heat);
-            let (mut want, mut want_av, mut want_heat) = (
-                vec![Sums::default(); p.n_owned],
-                vec![Vector::zeros(); av_len],
-                vec![ExactSum::new(1.0); groups],
-            );
+            let (mut want, mut want_heat) =
+                (vec![PairSums::default(); p.n_owned], vec![ExactSum::new(1.0); groups]);
+            let mut general = Accumulators { sums: &mut want, wall_heat: &mut want_heat };
             for (row, &i) in nb.order().iter().enumerate() {
-                with_term_set!(set, T => terms.row::<T, false>(&kernel_f, i as usize, nb.row(row), &view, &mut want, &mut want_av, &mut want_heat));
+                // SAFETY: `set` is `terms.present()` (asserted above).
+                with_term_set!(set, T => unsafe { row_of::<PairTerms, T, false>(&terms, i as usize, nb.row(row), &view, &mut general) });
             }
-            assert!(
-                bits(&sums, &a_av) == bits(&want, &want_av),
-                "term set {set:05b}: the sums differ"
-            );
+            assert!(bits(&sums) == bits(&want), "term set {set:05b}: the sums differ");
             assert!(
                 heat.iter().zip(&want_heat).all(|(a, b)| a.raw() == b.raw()),
                 "term set {set:05b}: the wall heat differs"
             );
             // Each term present sums something, and each term absent nothing.
-            let sum_of = |term: fn(&Sums) -> [f64; 2]| sums.iter().any(|s| term(s) != [0.0; 2]);
-            type TermSum = (u8, fn(&Sums) -> [f64; 2]);
-            let fields: [TermSum; 4] = [
-                (SHIFTING, |s| [s.grad_c.x, s.grad_c.y]),
-                (PRESSURE, |s| [s.a_p.x, s.a_p.y]),
-                (VISCOUS, |s| [s.a_v.x, s.a_v.y]),
-                (CONDUCTION, |s| [s.heat, 0.0]),
-            ];
-            for (bit, term) in fields {
-                assert_eq!(sum_of(term), on(bit), "term set {set:05b}, term {bit:05b}");
+            for bit in (0..PairTerms::COUNT).map(|k| 1u8 << k) {
+                assert_eq!(
+                    sums.iter().any(|s| PairTerms::sums_any(s, bit)),
+                    set & bit != 0,
+                    "term set {set:05b}, term {bit:05b}"
+                );
             }
-            assert_eq!(
-                a_av.iter().any(|a| *a != Vector::zeros()),
-                on(ARTIFICIAL_VISCOSITY),
-                "term set {set:05b}, artificial viscosity"
-            );
             // The interior pass took part, and so did the general one.
             let rows = nb.order().len();
             assert!(
