@@ -3,7 +3,8 @@
 //! Layers: `case` (what the file says) -> `params` (what follows from it) -> `setup` (particles)
 //! -> `pipeline` (the physics stages the case calls for, from `physics`) driven by `solver`
 //! (kick-drift-kick) over a `domain` (MPI strips and halos), with `output` (parallel HDF5) and
-//! `driver` (the run command).
+//! `driver` (the run command). `walls` (the box's sides and wall groups) sits below both
+//! `params` and `physics`; `physics` depends on nothing above it.
 #![warn(missing_docs)]
 
 pub mod benchmark;
@@ -34,3 +35,4 @@ pub mod stop;
 pub mod summary;
 #[doc(hidden)]
 pub mod testing;
+pub mod walls;

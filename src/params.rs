@@ -4,80 +4,12 @@
 use crate::case::{Buoyancy, Case, CaseError, WallThermal};
 use crate::kernel::{Kernel, KernelKind};
 use crate::math::Vector;
+use crate::physics::adami2012_walls::WallModel;
+use crate::physics::density::RestState;
 use crate::physics::{BodyForce, EquationOfState, Hydrostatic};
 use serde::Serialize;
 
-/// A side of the box a wall can stand on: the low or the high end of an axis (x: left and
-/// right, y: bottom and top; a third axis adds two more).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Side {
-    /// x = 0.
-    Left,
-    /// x = width.
-    Right,
-    /// y = 0.
-    Bottom,
-    /// y = height.
-    Top,
-}
-
-impl Side {
-    /// Every side, in the order of the wall groups (and of the wall particles' kinds).
-    pub const ALL: [Side; 4] = [Side::Left, Side::Right, Side::Bottom, Side::Top];
-
-    /// The name of its `[walls.NAME]` table.
-    pub fn name(self) -> &'static str {
-        match self {
-            Side::Left => "left",
-            Side::Right => "right",
-            Side::Bottom => "bottom",
-            Side::Top => "top",
-        }
-    }
-
-    /// The axis the side is an end of (0 for x, 1 for y).
-    pub fn axis(self) -> usize {
-        match self {
-            Side::Left | Side::Right => 0,
-            Side::Bottom | Side::Top => 1,
-        }
-    }
-
-    /// True at the high end of its axis (x = width, y = height).
-    pub fn is_high(self) -> bool {
-        matches!(self, Side::Right | Side::Top)
-    }
-}
-
-impl std::fmt::Display for Side {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// One wall group: a side with its thermal condition.
-#[derive(Debug, Clone, Copy, Serialize)]
-pub struct WallGroup {
-    /// The side it stands on.
-    pub side: Side,
-    /// Fixed temperature of an isothermal wall (K); `None` for adiabatic walls.
-    pub temperature: Option<f64>,
-    /// Unit normal of the wall surface, pointing into the fluid.
-    pub normal: Vector,
-    /// Offset: the signed distance from the surface is `normal . r - offset` (m).
-    pub offset: f64,
-    /// Velocity of the wall surface (m/s), tangential.
-    pub velocity: Vector,
-}
-
-impl WallGroup {
-    /// Signed distance of `r` from the wall surface, positive on the fluid side (m).
-    #[inline]
-    pub fn distance(&self, r: &Vector) -> f64 {
-        self.normal.dot(r) - self.offset
-    }
-}
+pub use crate::walls::{Side, WallGroup};
 
 /// A rectangle of its own conductivity.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -233,16 +165,26 @@ impl Params {
         self.rest.filter(|_| self.subtract_hydrostatic)
     }
 
-    /// Density (kg/m^3) of the fluid at rest at height `y` and temperature `t`: the hydrostatic
-    /// state at T0 (rho0 without one), less rho0_eos beta (t - T0) for the thermal-expansion
-    /// equation of state.
-    pub fn rest_density(&self, y: f64, t: f64) -> f64 {
-        let at_t0 = self.rest.map_or(self.rho0, |s| s.density(y));
-        match self.eos {
-            Some(EquationOfState::ThermalExpansion { rho0, beta, t0, .. }) => {
-                at_t0 - rho0 * beta * (t - t0)
-            }
-            _ => at_t0,
+    /// The fluid at rest the summation's wall particles stand for.
+    pub fn rest_state(&self) -> RestState {
+        RestState {
+            rho0: self.rho0,
+            t_ref: self.t_ref,
+            hydrostatic: self.rest,
+            eos: self.eos,
+            wall_temperatures: self.walls.iter().map(|w| w.temperature).collect(),
+        }
+    }
+
+    /// What the wall condition reads: wall groups, equation of state, body force and lattice.
+    pub fn wall_model(&self) -> WallModel {
+        WallModel {
+            groups: self.walls.clone(),
+            eos: self.eos,
+            body: self.body,
+            mass: self.mass,
+            n0: self.n0,
+            h: self.h,
         }
     }
 

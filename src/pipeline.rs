@@ -46,7 +46,7 @@ pub trait Stage {
 }
 
 struct Density {
-    prm: Params,
+    rest: physics::density::RestState,
     scratch: physics::density::DensityScratch,
 }
 impl Stage for Density {
@@ -55,16 +55,17 @@ impl Stage for Density {
     }
     /// With thermal expansion, the temperature of adiabatic walls from the previous evaluation.
     fn reads(&self) -> &[Field] {
-        match self.prm.eos {
-            Some(EquationOfState::ThermalExpansion { .. }) => &[Field::Temperature],
-            _ => &[],
+        if self.rest.expands() {
+            &[Field::Temperature]
+        } else {
+            &[]
         }
     }
     fn writes(&self) -> &[Field] {
         &[Field::NumberDensity]
     }
     fn run(&mut self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::density::summation_number_density(p, nb, &self.prm, &mut self.scratch);
+        physics::density::summation_number_density(p, nb, &self.rest, &mut self.scratch);
     }
     fn positional(&self) -> bool {
         self.reads().is_empty()
@@ -97,7 +98,7 @@ impl Stage for Eos {
 }
 
 struct Walls {
-    prm: Params,
+    model: physics::adami2012_walls::WallModel,
 }
 impl Stage for Walls {
     fn name(&self) -> &'static str {
@@ -110,7 +111,7 @@ impl Stage for Walls {
         &[Field::NumberDensity, Field::Pressure, Field::Temperature, Field::Velocity]
     }
     fn run(&mut self, p: &mut Particles, nb: &Neighbours, _: &mut StepReport) {
-        physics::adami2012_walls::wall_state(p, nb, &self.prm);
+        physics::adami2012_walls::wall_state(p, nb, &self.model);
     }
 }
 
@@ -244,12 +245,12 @@ impl Pipeline {
 
 fn build(prm: &Params) -> Vec<Box<dyn Stage>> {
     let mut s: Vec<Box<dyn Stage>> =
-        vec![Box::new(Density { prm: prm.clone(), scratch: Default::default() })];
+        vec![Box::new(Density { rest: prm.rest_state(), scratch: Default::default() })];
     if let Some(eos) = prm.eos {
         s.push(Box::new(Eos { eos, mass: prm.mass }));
     }
     if !prm.walls.is_empty() {
-        s.push(Box::new(Walls { prm: prm.clone() }));
+        s.push(Box::new(Walls { model: prm.wall_model() }));
     }
     let mut terms = PairTerms::default();
     if prm.shifting > 0.0 {

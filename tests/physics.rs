@@ -491,6 +491,7 @@ fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
     use thermosph::physics::density::{summation_number_density, DensityScratch};
     let (prm, p) = disordered_cavity();
     let kernel = WendlandC2::new(prm.h);
+    let rest = prm.rest_state();
     let weight = |j: usize| match p.kind[j] {
         FLUID => 1.0,
         k => {
@@ -498,7 +499,7 @@ fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
                 .temperature
                 .or(p.temp.as_ref().map(|t| t[j]))
                 .unwrap_or(prm.t_ref);
-            prm.rest_density(p.pos[j].y, t) / prm.rho0
+            rest.density(p.pos[j].y, t) / prm.rho0
         }
     };
     let mut scratch = DensityScratch::default();
@@ -506,7 +507,7 @@ fn density_pair_by_pair_is_the_full_sum_in_the_global_order() {
         let mut q = p.clone();
         q.n_owned = n_owned;
         let nb = Neighbours::build(&kernel, &q.pos, &q.gid, &q.kind, n_owned, prm.origin());
-        summation_number_density(&mut q, &nb, &prm, &mut scratch);
+        summation_number_density(&mut q, &nb, &rest, &mut scratch);
         let mut place = vec![0; p.len()];
         for (row, &i) in nb.order().iter().enumerate() {
             place[i as usize] = row;

@@ -15,15 +15,34 @@
 
 use crate::math::Vector;
 use crate::neighbours::{Neighbours, Pair};
-use crate::params::Params;
 use crate::particles::{Particles, FLUID};
+use crate::physics::{BodyForce, EquationOfState};
+use crate::walls::WallGroup;
+
+/// What the wall condition needs of a case.
+#[derive(Debug, Clone)]
+pub struct WallModel {
+    /// Wall groups, in kind order (kind = 1 + index).
+    pub groups: Vec<WallGroup>,
+    /// Equation of state, with flow.
+    pub eos: Option<EquationOfState>,
+    /// Body force b of eq. 27.
+    pub body: BodyForce,
+    /// Particle mass per unit depth (kg/m^(3-d)).
+    pub mass: f64,
+    /// Number density of the full lattice (1/m^d): a wall particle's where no fluid is near.
+    pub n0: f64,
+    /// Smoothing length (m), for eta^2.
+    pub h: f64,
+}
 
 /// Set pressure, number density, velocity and temperature of the owned wall particles from
-/// the case's equation of state, body force and wall groups; `prm.n0` is the number density
+/// the case's equation of state, body force and wall groups; `model.n0` is the number density
 /// used where no fluid is near.
-pub fn wall_state(p: &mut Particles, nb: &Neighbours, prm: &Params) {
-    let (eos, body, walls, mass, n0) = (prm.eos.as_ref(), &prm.body, &prm.walls, prm.mass, prm.n0);
-    let eta2 = crate::physics::eta2(prm.h);
+pub fn wall_state(p: &mut Particles, nb: &Neighbours, model: &WallModel) {
+    let WallModel { groups: walls, eos, body, mass, n0, h } = model;
+    let (eos, mass, n0) = (eos.as_ref(), *mass, *n0);
+    let eta2 = crate::physics::eta2(*h);
     for (i, pairs) in nb.wall_rows() {
         let group = &walls[(p.kind[i] - 1) as usize];
         let (mut sw, mut sp, mut sv, mut st, mut ss) = (0.0, 0.0, Vector::zeros(), 0.0, 0.0);

@@ -16,9 +16,9 @@
 
 use crate::exact_sum::ExactSum;
 use crate::math::Vector;
-use crate::params::WallGroup;
 use crate::particles::{Kind, FLUID};
 use crate::physics::{eta2, laplacian_factor};
+use crate::walls::WallGroup;
 
 /// What a neighbour of a fluid particle is to conduction.
 #[derive(Debug, Clone, Copy, PartialEq)]
