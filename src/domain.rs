@@ -1,14 +1,24 @@
 //! Domain decomposition: strips along x, one per rank, with halo copies of the neighbours within
-//! the kernel support and migration of particles that cross a strip boundary. With the parallel
-//! writer this is the only code that touches MPI. `SerialDomain` is the same contract on one
-//! process without MPI (tests, tools).
+//! the kernel support and migration of particles that cross a strip boundary. This is the only
+//! code that touches MPI, besides its start and abort in `main.rs`. `SerialDomain` is the same
+//! contract on one process without MPI (tests, tools).
+//!
+//! `Ranks` holds the communicator: the decomposition (`MpiDomain`) is built on it and hands it
+//! out (`MpiDomain::ranks`) for the collectives of restart reading and parallel output, which
+//! take it, never a raw communicator. It offers only what they need: rank and size, sums and
+//! maxima of a few words, a barrier, the all-to-all of the writer's redistribution, and the
+//! creation of an HDF5 file opened by every rank over MPI-IO. Restart reading happens before
+//! the strips exist (their cuts come from the file), so the driver holds the `Ranks` until it
+//! builds the domain.
 
 use crate::exact_sum::ExactSum;
 use crate::particles::{Field, Particles};
 use mpi::collective::{CommunicatorCollectives, SystemOperation};
 use mpi::point_to_point::{Destination, Source};
 use mpi::topology::{Communicator, SimpleCommunicator};
+use mpi::traits::AsRaw;
 use std::cell::Cell;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// What the solver needs from a decomposition.
@@ -23,10 +33,9 @@ pub trait Domain {
     fn exchange(&mut self, p: &mut Particles, halo: &[Field]) -> anyhow::Result<()>;
     /// Refresh `fields` of the halo copies from their owners.
     fn refresh_halo(&mut self, p: &mut Particles, fields: &[Field]);
-    /// Global minimum.
-    fn min(&self, x: f64) -> f64;
-    /// Global maximum.
-    fn max(&self, x: f64) -> f64;
+    /// Global maxima of every entry of `xs`, in place, in one reduction (a step fuses its
+    /// flags and maxima into one call; a minimum is the maximum of the negative).
+    fn max_all(&self, xs: &mut [f64]);
     /// Global sums, exact and independent of rank count and order.
     fn sum_exact(&self, sums: &mut [ExactSum]);
     /// Global sum of counts.
@@ -56,23 +65,80 @@ fn displacements(counts: &[i32]) -> Vec<i32> {
         .collect()
 }
 
-/// Send `per_rank[r]` to rank r, all ranks at once; returns what this rank received, in rank
-/// order (collective). The blocks are freed once copied into the send buffer, so at most two
-/// copies of the data are held at a time.
-pub fn all_to_all_words(comm: &SimpleCommunicator, per_rank: Vec<Vec<f64>>) -> Vec<f64> {
-    use mpi::datatype::{Partition, PartitionMut};
-    let size = comm.size() as usize;
-    let send_counts: Vec<i32> = per_rank.iter().map(|v| v.len() as i32).collect();
-    let mut recv_counts = vec![0i32; size];
-    comm.all_to_all_into(&send_counts[..], &mut recv_counts[..]);
-    let send: Vec<f64> = per_rank.concat();
-    drop(per_rank);
-    let mut recv = vec![0.0f64; recv_counts.iter().sum::<i32>() as usize];
-    let (sd, rd) = (displacements(&send_counts), displacements(&recv_counts));
-    let s = Partition::new(&send[..], &send_counts[..], &sd[..]);
-    let mut r = PartitionMut::new(&mut recv[..], &recv_counts[..], &rd[..]);
-    comm.all_to_all_varcount_into(&s, &mut r);
-    recv
+/// The ranks of a run, for the collectives that are not the decomposition's own (see the module
+/// documentation). Not timed in `MpiDomain::communication_time`.
+pub struct Ranks {
+    comm: SimpleCommunicator,
+}
+
+impl Ranks {
+    /// The ranks of `comm`.
+    pub fn new(comm: SimpleCommunicator) -> Self {
+        Self { comm }
+    }
+
+    /// This rank (0-based).
+    pub fn rank(&self) -> usize {
+        self.comm.rank() as usize
+    }
+
+    /// Number of ranks.
+    pub fn size(&self) -> usize {
+        self.comm.size() as usize
+    }
+
+    /// Number of the ranks on this rank's node (collective).
+    pub fn on_this_node(&self) -> usize {
+        self.comm.split_shared(0).size() as usize
+    }
+
+    /// Global sums of every entry of `xs`, in place (collective).
+    pub fn sum_u64(&self, xs: &mut [u64]) {
+        let mine = xs.to_vec();
+        self.comm.all_reduce_into(&mine[..], xs, SystemOperation::sum());
+    }
+
+    /// Global maxima of every entry of `xs`, in place (collective).
+    pub fn max_u64(&self, xs: &mut [u64]) {
+        let mine = xs.to_vec();
+        self.comm.all_reduce_into(&mine[..], xs, SystemOperation::max());
+    }
+
+    /// Global maximum (collective).
+    pub fn max_f64(&self, x: f64) -> f64 {
+        let mut r = 0.0;
+        self.comm.all_reduce_into(&x, &mut r, SystemOperation::max());
+        r
+    }
+
+    /// Wait for every rank.
+    pub fn barrier(&self) {
+        self.comm.barrier();
+    }
+
+    /// Create `path` for writing by every rank at once, with MPI-IO file access over these
+    /// ranks (collective).
+    pub fn create_file(&self, path: &Path) -> hdf5::Result<hdf5::File> {
+        hdf5::File::with_options().with_fapl(|p| p.mpio(self.comm.as_raw(), None)).create(path)
+    }
+
+    /// Send `per_rank[r]` to rank r, all ranks at once; returns what this rank received, in
+    /// rank order (collective). The blocks are freed once copied into the send buffer, so at
+    /// most two copies of the data are held at a time.
+    pub fn all_to_all_words(&self, per_rank: Vec<Vec<f64>>) -> Vec<f64> {
+        use mpi::datatype::{Partition, PartitionMut};
+        let send_counts: Vec<i32> = per_rank.iter().map(|v| v.len() as i32).collect();
+        let mut recv_counts = vec![0i32; self.size()];
+        self.comm.all_to_all_into(&send_counts[..], &mut recv_counts[..]);
+        let send: Vec<f64> = per_rank.concat();
+        drop(per_rank);
+        let mut recv = vec![0.0f64; recv_counts.iter().sum::<i32>() as usize];
+        let (sd, rd) = (displacements(&send_counts), displacements(&recv_counts));
+        let s = Partition::new(&send[..], &send_counts[..], &sd[..]);
+        let mut r = PartitionMut::new(&mut recv[..], &recv_counts[..], &rd[..]);
+        self.comm.all_to_all_varcount_into(&s, &mut r);
+        recv
+    }
 }
 
 /// One process, no MPI: no halo, reductions are identities.
@@ -91,12 +157,7 @@ impl Domain for SerialDomain {
         Ok(())
     }
     fn refresh_halo(&mut self, _: &mut Particles, _: &[Field]) {}
-    fn min(&self, x: f64) -> f64 {
-        x
-    }
-    fn max(&self, x: f64) -> f64 {
-        x
-    }
+    fn max_all(&self, _: &mut [f64]) {}
     fn sum_exact(&self, _: &mut [ExactSum]) {}
     fn sum_count(&self, x: u64) -> u64 {
         x
@@ -115,9 +176,9 @@ impl Domain for SerialDomain {
     }
 }
 
-/// Strips along x over an MPI communicator.
+/// Strips along x over the ranks.
 pub struct MpiDomain {
-    comm: SimpleCommunicator,
+    ranks: Ranks,
     rank: usize,
     size: usize,
     /// Strip of this rank: [lo, hi).
@@ -140,9 +201,8 @@ const TAG_REFRESH: i32 = 3;
 
 impl MpiDomain {
     /// Strips with boundaries `cuts` (size-1 increasing x values), halo width `width`.
-    pub fn new(comm: SimpleCommunicator, cuts: &[f64], width: f64) -> anyhow::Result<Self> {
-        let rank = comm.rank() as usize;
-        let size = comm.size() as usize;
+    pub fn new(ranks: Ranks, cuts: &[f64], width: f64) -> anyhow::Result<Self> {
+        let (rank, size) = (ranks.rank(), ranks.size());
         anyhow::ensure!(
             cuts.len() + 1 == size,
             "need {} strip boundaries, got {}",
@@ -159,7 +219,7 @@ impl MpiDomain {
             );
         }
         Ok(Self {
-            comm,
+            ranks,
             rank,
             size,
             lo,
@@ -201,9 +261,9 @@ impl MpiDomain {
         (self.lo, self.hi)
     }
 
-    /// The communicator (for the parallel writer).
-    pub fn comm(&self) -> &SimpleCommunicator {
-        &self.comm
+    /// The ranks, for the collective reading and writing of restart files and snapshots.
+    pub fn ranks(&self) -> &Ranks {
+        &self.ranks
     }
 
     fn neighbours(&self) -> [Option<usize>; 2] {
@@ -212,8 +272,8 @@ impl MpiDomain {
 
     /// Wall time this rank has spent inside the domain's MPI calls (migration, halo exchange
     /// and refresh, reductions, gathers, re-cuts): the transfers, and the waiting for ranks that
-    /// reach the call later. The collective writes of snapshots and checkpoints do not go
-    /// through the domain and are not in it.
+    /// reach the call later. The collective writes of snapshots and checkpoints (over
+    /// `ranks`) are not in it.
     pub fn communication_time(&self) -> Duration {
         self.mpi_time.get()
     }
@@ -235,17 +295,22 @@ impl MpiDomain {
                 let mut reqs = Vec::new();
                 for side in 0..2 {
                     if let Some(r) = nbrs[side] {
-                        reqs.push(self.comm.process_at_rank(r as i32).immediate_send_with_tag(
-                            scope,
-                            &out[side][..],
-                            tag,
-                        ));
+                        reqs.push(
+                            self.ranks.comm.process_at_rank(r as i32).immediate_send_with_tag(
+                                scope,
+                                &out[side][..],
+                                tag,
+                            ),
+                        );
                     }
                 }
                 for side in 0..2 {
                     if let Some(r) = nbrs[side] {
-                        let (v, _) =
-                            self.comm.process_at_rank(r as i32).receive_vec_with_tag::<f64>(tag);
+                        let (v, _) = self
+                            .ranks
+                            .comm
+                            .process_at_rank(r as i32)
+                            .receive_vec_with_tag::<f64>(tag);
                         got[side] = v;
                     }
                 }
@@ -356,15 +421,9 @@ impl Domain for MpiDomain {
         }
     }
 
-    fn min(&self, x: f64) -> f64 {
-        let mut r = 0.0;
-        self.in_mpi(|| self.comm.all_reduce_into(&x, &mut r, SystemOperation::min()));
-        r
-    }
-    fn max(&self, x: f64) -> f64 {
-        let mut r = 0.0;
-        self.in_mpi(|| self.comm.all_reduce_into(&x, &mut r, SystemOperation::max()));
-        r
+    fn max_all(&self, xs: &mut [f64]) {
+        let mine = xs.to_vec();
+        self.in_mpi(|| self.ranks.comm.all_reduce_into(&mine[..], xs, SystemOperation::max()));
     }
     fn sum_exact(&self, sums: &mut [ExactSum]) {
         if self.size == 1 {
@@ -378,7 +437,7 @@ impl Domain for MpiDomain {
             })
             .collect();
         let mut all = vec![0u64; mine.len() * self.size];
-        self.in_mpi(|| self.comm.all_gather_into(&mine[..], &mut all[..]));
+        self.in_mpi(|| self.ranks.comm.all_gather_into(&mine[..], &mut all[..]));
         for s in sums.iter_mut() {
             s.clear();
         }
@@ -391,7 +450,7 @@ impl Domain for MpiDomain {
     }
     fn sum_count(&self, x: u64) -> u64 {
         let mut r = 0u64;
-        self.in_mpi(|| self.comm.all_reduce_into(&x, &mut r, SystemOperation::sum()));
+        self.in_mpi(|| self.ranks.comm.all_reduce_into(&x, &mut r, SystemOperation::sum()));
         r
     }
     fn gather_root(&self, words: &[f64]) -> Vec<f64> {
@@ -407,7 +466,7 @@ impl Domain for MpiDomain {
     }
     fn imbalance(&self, n_owned: usize) -> f64 {
         let mut counts = vec![0u64; self.size];
-        self.in_mpi(|| self.comm.all_gather_into(&(n_owned as u64), &mut counts[..]));
+        self.in_mpi(|| self.ranks.comm.all_gather_into(&(n_owned as u64), &mut counts[..]));
         let max = *counts.iter().max().expect("one rank at least") as f64;
         let mean = counts.iter().sum::<u64>() as f64 / self.size as f64;
         max / mean.max(1.0) - 1.0
@@ -435,7 +494,7 @@ impl Domain for MpiDomain {
         }
         let per = to.iter().map(|idx| p.records(idx, &fields)).collect();
         p.retain_owned(&keep);
-        p.push_packed(&self.in_mpi(|| all_to_all_words(&self.comm, per)), &fields);
+        p.push_packed(&self.in_mpi(|| self.ranks.all_to_all_words(per)), &fields);
         p.n_owned = p.len();
         self.lo = if self.rank == 0 { f64::NEG_INFINITY } else { cuts[self.rank - 1] };
         self.hi = if self.rank + 1 == self.size { f64::INFINITY } else { cuts[self.rank] };
@@ -447,11 +506,11 @@ impl MpiDomain {
     /// Every rank's `words`, concatenated in rank order, on every rank.
     fn gather_all(&self, words: &[f64]) -> Vec<f64> {
         let mut counts = vec![0i32; self.size];
-        self.in_mpi(|| self.comm.all_gather_into(&(words.len() as i32), &mut counts[..]));
+        self.in_mpi(|| self.ranks.comm.all_gather_into(&(words.len() as i32), &mut counts[..]));
         let displs = displacements(&counts);
         let mut all = vec![0.0; counts.iter().sum::<i32>() as usize];
         let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
-        self.in_mpi(|| self.comm.all_gather_varcount_into(words, &mut part));
+        self.in_mpi(|| self.ranks.comm.all_gather_varcount_into(words, &mut part));
         all
     }
 }

@@ -5,7 +5,7 @@ use crate::benchmark::{
     centre_line_maxima, lid_driven_errors, near_centre_lines, reference_for, CentreLineMaxima,
     LidDrivenErrors,
 };
-use crate::domain::{Domain, MpiDomain};
+use crate::domain::{Domain, MpiDomain, Ranks};
 use crate::guards::GuardStop;
 use crate::math::{Vector, DIM};
 use crate::output::SnapshotWriter;
@@ -13,11 +13,10 @@ use crate::params::Params;
 use crate::particles::{Field, Particles, FLUID};
 use crate::progress::Progress;
 use crate::setup::{initial_particles_where, initial_x, particle_count};
-use crate::solver::{Solver, SolverState};
+use crate::solver::Solver;
 use crate::summary::{write_json, Summary};
 use crate::{procfs, restart, stop};
 use anyhow::{Context, Result};
-use mpi::topology::{Communicator, SimpleCommunicator};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -36,172 +35,280 @@ pub struct RunOptions {
     pub timing: bool,
 }
 
-/// Run a case on the ranks of `comm`.
-pub fn run(
-    comm: SimpleCommunicator,
-    prm: Params,
-    case_text: String,
-    opts: &RunOptions,
-) -> Result<Summary> {
-    let rank = comm.rank() as usize;
-    let size = comm.size() as usize;
-    if rank == 0 {
+/// Run a case on `ranks`.
+pub fn run(ranks: Ranks, prm: Params, case_text: String, opts: &RunOptions) -> Result<Summary> {
+    if ranks.rank() == 0 {
         std::fs::create_dir_all(&opts.out)
             .with_context(|| format!("creating {}", opts.out.display()))?;
     }
     let total = particle_count(&prm) as u64;
     // Before any particle is made: the ranks on this node must fit in its memory.
-    let local_ranks = comm.split_shared(0).size() as u64;
-    crate::memory::check_fits(&prm, size as u64, local_ranks)?;
-    let restart = match opts.restart.as_deref() {
-        None => None,
-        Some(which) => {
-            let empty = initial_particles_where(&prm, |_| false);
-            match which {
-                "latest" => {
-                    let (r, skipped) =
-                        restart::latest(&opts.out, &case_text, &empty, total, &comm)?;
-                    if rank == 0 {
-                        skipped
-                            .iter()
-                            .for_each(|s| eprintln!("thermosph: not restarting from {s}"));
-                    }
-                    Some(r)
-                }
-                file => Some(restart::read(Path::new(file), &case_text, &empty, total, &comm)?),
-            }
-        }
-    };
-    let restarted_from = restart.as_ref().map(|r| r.path.clone());
-    // Strips balanced for the particles as they are now, whose ranks each hold only their own
-    // strip's particles: read from the restart file, or made anew.
-    let cuts = match &restart {
-        Some(r) => r.cuts.clone(),
-        None => MpiDomain::balanced_cuts(initial_x(&prm), size),
-    };
-    let domain = MpiDomain::new(comm, &cuts, prm.support)?;
-    let (lo, hi) = domain.strip();
-    let (mine, state) = match restart {
-        Some(r) => (r.particles, Some(r.state)),
-        None => (initial_particles_where(&prm, |r| r.x >= lo && r.x < hi), None),
-    };
-    let fluid = domain.sum_count(mine.kind.iter().filter(|&&k| k == FLUID).count() as u64);
+    crate::memory::check_fits(&prm, ranks.size() as u64, ranks.on_this_node() as u64)?;
+    let restart = read_restart(&ranks, &prm, &case_text, opts, total)?;
+    let mut run = Run::start(ranks, &prm, case_text, opts, restart, total)?;
+    let looped = run.integrate()?;
+    run.finish(looped)
+}
 
-    let (mut solver, mut writer, mut next_output) = match state {
-        None => {
-            let mut solver = Solver::new(prm.clone(), mine, domain)?;
-            let mut writer =
-                SnapshotWriter::new(&opts.out, total, case_text, &solver.p, Vec::new(), 0.0);
-            let (comm, p, state) = to_write(&mut solver);
-            writer.snapshot(comm, p, state, prm.output_interval)?;
-            (solver, writer, prm.output_interval)
-        }
-        Some(state) => {
-            let solver = Solver::resume(prm.clone(), mine, domain, &state.solver)?;
-            let writer = SnapshotWriter::new(
-                &opts.out,
-                total,
-                case_text,
-                &solver.p,
-                state.snapshots,
-                state.wall_seconds,
-            );
-            if rank == 0 {
-                eprintln!(
-                    "thermosph: continuing from {} at step {}",
-                    restarted_from.as_ref().expect("restarted").display(),
-                    solver.step
-                );
+/// The restart file `opts.restart` names, read and checked (collective); none without one.
+fn read_restart(
+    ranks: &Ranks,
+    prm: &Params,
+    case_text: &str,
+    opts: &RunOptions,
+    total: u64,
+) -> Result<Option<restart::Restart>> {
+    let Some(which) = opts.restart.as_deref() else { return Ok(None) };
+    let empty = initial_particles_where(prm, |_| false);
+    if which != "latest" {
+        return restart::read(Path::new(which), case_text, &empty, total, ranks).map(Some);
+    }
+    let (r, skipped) = restart::latest(&opts.out, case_text, &empty, total, ranks)?;
+    if ranks.rank() == 0 {
+        skipped.iter().for_each(|s| eprintln!("thermosph: not restarting from {s}"));
+    }
+    Ok(Some(r))
+}
+
+/// A run under way on this rank.
+struct Run<'a> {
+    prm: &'a Params,
+    opts: &'a RunOptions,
+    solver: Solver<MpiDomain>,
+    writer: SnapshotWriter,
+    /// Simulated time of the next snapshot (s).
+    next_output: f64,
+    /// Particles, and fluid particles, over all ranks.
+    total: u64,
+    fluid: u64,
+    restarted_from: Option<PathBuf>,
+}
+
+/// What the time loop leaves for the summary.
+struct Looped {
+    first_step: u64,
+    steady: bool,
+    stopped_by: Option<String>,
+    loop_seconds: f64,
+    communication_seconds: Vec<f64>,
+    run_queue_fraction: Vec<f64>,
+    cpu_steal_fraction: Option<f64>,
+}
+
+impl<'a> Run<'a> {
+    /// The domain with strips balanced for the particles as they are now, whose ranks each
+    /// hold only their own strip's particles (read from `restart`, or made anew), and the
+    /// solver on it; a new run writes its first snapshot.
+    fn start(
+        ranks: Ranks,
+        prm: &'a Params,
+        case_text: String,
+        opts: &'a RunOptions,
+        restart: Option<restart::Restart>,
+        total: u64,
+    ) -> Result<Self> {
+        let restarted_from = restart.as_ref().map(|r| r.path.clone());
+        let cuts = match &restart {
+            Some(r) => r.cuts.clone(),
+            None => MpiDomain::balanced_cuts(initial_x(prm), ranks.size()),
+        };
+        let domain = MpiDomain::new(ranks, &cuts, prm.support)?;
+        let (lo, hi) = domain.strip();
+        let (mine, state) = match restart {
+            Some(r) => (r.particles, Some(r.state)),
+            None => (initial_particles_where(prm, |r| r.x >= lo && r.x < hi), None),
+        };
+        let fluid = domain.sum_count(mine.kind.iter().filter(|&&k| k == FLUID).count() as u64);
+        let new_writer = |p: &Particles, snapshots, wall_before| {
+            SnapshotWriter::new(&opts.out, total, case_text, p, snapshots, wall_before)
+        };
+        let (solver, writer, next_output) = match state {
+            None => {
+                let solver = Solver::new(prm.clone(), mine, domain)?;
+                let writer = new_writer(&solver.p, Vec::new(), 0.0);
+                (solver, writer, prm.output_interval)
             }
-            (solver, writer, state.next_output)
-        }
-    };
-    let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
-    let mut progress = Progress::new(rank == 0, prm.end_time, max_steps);
-    let (start, first_step, ticks_start, queued_start) =
-        (Instant::now(), solver.step, procfs::machine_cpu_ticks(), procfs::run_queue_seconds());
-    let comm_start = solver.domain.inner.communication_time();
-    // With `opts.timing`: each step's wall seconds and seconds in the domain's MPI calls on
-    // this rank.
-    let mut step_timing: Vec<f64> = Vec::new();
-    let mut steady = solver.is_steady();
-    let mut stopped_by = None;
-    while solver.time < prm.end_time && solver.step < max_steps && !(steady && prm.stop_at_steady) {
-        let (step_start, comm_at_step_start) =
-            (Instant::now(), solver.domain.inner.communication_time());
-        if let Err(e) = solver.advance() {
-            // A guard stops every rank at once: the state it tripped on is kept for inspection.
-            if e.is::<GuardStop>() {
-                let (comm, p, state) = to_write(&mut solver);
-                let path = writer.guard_snapshot(comm, p, state, next_output)?;
-                return Err(e.context(format!("final snapshot {}", path.display())));
+            Some(state) => {
+                let solver = Solver::resume(prm.clone(), mine, domain, &state.solver)?;
+                let writer = new_writer(&solver.p, state.snapshots, state.wall_seconds);
+                (solver, writer, state.next_output)
             }
-            return Err(e);
+        };
+        let mut run = Self { prm, opts, solver, writer, next_output, total, fluid, restarted_from };
+        match &run.restarted_from {
+            None => run.snapshot()?,
+            Some(from) if run.rank0() => eprintln!(
+                "thermosph: continuing from {} at step {}",
+                from.display(),
+                run.solver.step
+            ),
+            Some(_) => {}
         }
-        if solver.time >= next_output {
-            next_output += prm.output_interval;
-            let (comm, p, state) = to_write(&mut solver);
-            writer.snapshot(comm, p, state, next_output)?;
+        Ok(run)
+    }
+
+    fn rank0(&self) -> bool {
+        self.solver.domain.rank() == 0
+    }
+
+    /// Write a snapshot (collective), with the neighbour lists freed first
+    /// (`Solver::release_neighbour_lists`), so that every write takes the place they held rather
+    /// than adding to the run's peak; so are `checkpoint` and the guard's snapshot.
+    fn snapshot(&mut self) -> Result<()> {
+        self.solver.release_neighbour_lists();
+        let (s, state) = (&self.solver, self.solver.state());
+        self.writer.snapshot(s.domain.inner.ranks(), &s.p, state, self.next_output)?;
+        Ok(())
+    }
+
+    fn checkpoint(&mut self) -> Result<()> {
+        self.solver.release_neighbour_lists();
+        let (s, state) = (&self.solver, self.solver.state());
+        let keep = self.prm.keep_checkpoints;
+        self.writer.checkpoint(s.domain.inner.ranks(), &s.p, state, self.next_output, keep)?;
+        Ok(())
+    }
+
+    /// The error `e` of a step; a guard's (which stops every rank at once) after the final
+    /// snapshot of the state it tripped on, kept for inspection.
+    fn failed(&mut self, e: anyhow::Error) -> anyhow::Error {
+        if !e.is::<GuardStop>() {
+            return e;
         }
-        let stop = stop::requested(&solver.domain, &opts.out);
-        if stop.is_some() || (prm.checkpoint_steps > 0 && solver.step % prm.checkpoint_steps == 0) {
-            let (comm, p, state) = to_write(&mut solver);
-            writer.checkpoint(comm, p, state, next_output, prm.keep_checkpoints)?;
+        self.solver.release_neighbour_lists();
+        let (s, state) = (&self.solver, self.solver.state());
+        match self.writer.guard_snapshot(s.domain.inner.ranks(), &s.p, state, self.next_output) {
+            Ok(path) => e.context(format!("final snapshot {}", path.display())),
+            Err(write) => write,
         }
+    }
+
+    /// One step, with its snapshot and checkpoint when due; the reason when the ranks agreed to
+    /// stop after it (`stop`).
+    fn step(&mut self) -> Result<Option<&'static str>> {
+        let request = stop::Request::observe(self.rank0(), &self.opts.out);
+        let agreed = match self.solver.advance_with_stop(request.code()) {
+            Ok(agreed) => agreed,
+            Err(e) => return Err(self.failed(e)),
+        };
+        if self.solver.time >= self.next_output {
+            self.next_output += self.prm.output_interval;
+            self.snapshot()?;
+        }
+        let stop = request.agreed(agreed);
+        let every = self.prm.checkpoint_steps;
+        if stop.is_some() || (every > 0 && self.solver.step.is_multiple_of(every)) {
+            self.checkpoint()?;
+        }
+        Ok(stop)
+    }
+
+    /// Step to steady state, the end time, the step limit or a stop request, and measure it.
+    fn integrate(&mut self) -> Result<Looped> {
+        let (prm, opts) = (self.prm, self.opts);
+        let max_steps = opts.max_steps.or(prm.max_steps).unwrap_or(u64::MAX);
+        let mut progress = Progress::new(self.rank0(), prm.end_time, max_steps);
+        let (start, first_step, ticks_start, queued_start) = (
+            Instant::now(),
+            self.solver.step,
+            procfs::machine_cpu_ticks(),
+            procfs::run_queue_seconds(),
+        );
+        let comm_start = self.solver.domain.inner.communication_time();
+        // With `opts.timing`: each step's wall seconds and seconds in the domain's MPI calls on
+        // this rank.
+        let mut step_timing: Vec<f64> = Vec::new();
+        let mut steady = self.solver.is_steady();
+        let mut stopped_by = None;
+        while self.solver.time < prm.end_time
+            && self.solver.step < max_steps
+            && !(steady && prm.stop_at_steady)
+        {
+            let (step_start, comm_at_step_start) =
+                (Instant::now(), self.solver.domain.inner.communication_time());
+            let stop = self.step()?;
+            if opts.timing {
+                step_timing.extend([
+                    step_start.elapsed().as_secs_f64(),
+                    (self.solver.domain.inner.communication_time() - comm_at_step_start)
+                        .as_secs_f64(),
+                ]);
+            }
+            if let Some(reason) = stop {
+                stopped_by = Some(reason.to_string());
+                break;
+            }
+            steady = self.solver.is_steady();
+            let nu = self.solver.windows.last().map(|w| 0.5 * (w.nu_hot + w.nu_cold));
+            progress.update(self.solver.step, self.solver.time, self.solver.dt, nu);
+        }
+        let loop_seconds = start.elapsed().as_secs_f64();
+        let queued = match (queued_start, procfs::run_queue_seconds()) {
+            (Some(a), Some(b)) => (b - a) / loop_seconds.max(1e-9),
+            _ => f64::NAN,
+        };
+        let seconds = self.solver.domain.inner.communication_time() - comm_start;
+        let (communication_seconds, run_queue_fraction) =
+            self.per_rank(seconds.as_secs_f64(), queued);
         if opts.timing {
-            step_timing.extend([
-                step_start.elapsed().as_secs_f64(),
-                (solver.domain.inner.communication_time() - comm_at_step_start).as_secs_f64(),
-            ]);
+            let gathered = self.solver.domain.gather_root(&step_timing);
+            if self.rank0() {
+                let size = self.solver.domain.size();
+                write_timing(&opts.out.join("timing.csv"), first_step, size, &gathered)?;
+            }
         }
-        if let Some(reason) = stop {
-            stopped_by = Some(reason.to_string());
-            break;
-        }
-        steady = solver.is_steady();
-        let nu = solver.windows.last().map(|w| 0.5 * (w.nu_hot + w.nu_cold));
-        progress.update(solver.step, solver.time, solver.dt, nu);
-    }
-    let (loop_seconds, queued_end) = (start.elapsed().as_secs_f64(), procfs::run_queue_seconds());
-    let queued = match (queued_start, queued_end) {
-        (Some(a), Some(b)) => (b - a) / loop_seconds.max(1e-9),
-        _ => f64::NAN,
-    };
-    // Each rank's (seconds in MPI calls, share waiting for a CPU), in one gather.
-    let per_rank = solver.domain.gather_root(&[
-        (solver.domain.inner.communication_time() - comm_start).as_secs_f64(),
-        queued,
-    ]);
-    let communication_seconds: Vec<f64> = per_rank.iter().step_by(2).copied().collect();
-    let run_queue_fraction: Vec<f64> = per_rank.iter().skip(1).step_by(2).copied().collect();
-    let run_queue_fraction = if run_queue_fraction.iter().all(|q| q.is_finite()) {
-        run_queue_fraction
-    } else {
-        Vec::new()
-    };
-    if opts.timing {
-        let gathered = solver.domain.gather_root(&step_timing);
-        if rank == 0 {
-            write_timing(&opts.out.join("timing.csv"), first_step, size, &gathered)?;
-        }
-    }
-    let cpu_steal_fraction = match (ticks_start, procfs::machine_cpu_ticks()) {
-        (Some((s0, t0)), Some((s1, t1))) if t1 > t0 => Some((s1 - s0) as f64 / (t1 - t0) as f64),
-        _ => None,
-    };
-    progress.finish();
-    // The final snapshot, itself a restart point (to run on past the end); a stopped run has
-    // just written its checkpoint.
-    if stopped_by.is_none() {
-        let (comm, p, state) = to_write(&mut solver);
-        writer.snapshot(comm, p, state, next_output)?;
+        let cpu_steal_fraction = match (ticks_start, procfs::machine_cpu_ticks()) {
+            (Some((s0, t0)), Some((s1, t1))) if t1 > t0 => {
+                Some((s1 - s0) as f64 / (t1 - t0) as f64)
+            }
+            _ => None,
+        };
+        progress.finish();
+        Ok(Looped {
+            first_step,
+            steady,
+            stopped_by,
+            loop_seconds,
+            communication_seconds,
+            run_queue_fraction,
+            cpu_steal_fraction,
+        })
     }
 
-    // Centre-line maxima from the fluid particles near the centre lines (those the
-    // interpolation uses), gathered in global-id order on rank 0; none where the particles
-    // never move.
-    let p = &solver.p;
-    let (maxima, lid_driven) = if p.vel.is_some() {
+    /// Each rank's seconds in MPI calls and share of the loop waiting for a CPU, in one gather
+    /// to rank 0; the shares are empty unless every rank could measure its own.
+    fn per_rank(&self, communication: f64, queued: f64) -> (Vec<f64>, Vec<f64>) {
+        let per_rank = self.solver.domain.gather_root(&[communication, queued]);
+        let communication_seconds: Vec<f64> = per_rank.iter().step_by(2).copied().collect();
+        let run_queue_fraction: Vec<f64> = per_rank.iter().skip(1).step_by(2).copied().collect();
+        if run_queue_fraction.iter().all(|q| q.is_finite()) {
+            (communication_seconds, run_queue_fraction)
+        } else {
+            (communication_seconds, Vec::new())
+        }
+    }
+
+    /// The final snapshot, itself a restart point (to run on past the end; a stopped run has
+    /// just written its checkpoint), and `summary.json`.
+    fn finish(mut self, looped: Looped) -> Result<Summary> {
+        if looped.stopped_by.is_none() {
+            self.snapshot()?;
+        }
+        let summary = self.summary(looped)?;
+        if self.rank0() {
+            write_json(&self.opts.out.join("summary.json"), &summary)?;
+        }
+        Ok(summary)
+    }
+
+    /// Centre-line maxima from the fluid particles near the centre lines (those the
+    /// interpolation uses), gathered in global-id order on rank 0; none where the particles
+    /// never move.
+    fn centre_line_results(&self) -> (CentreLineMaxima, Option<LidDrivenErrors>) {
+        let (prm, p) = (self.prm, &self.solver.p);
+        if p.vel.is_none() {
+            return (CentreLineMaxima::default(), None);
+        }
         let mut words = Vec::new();
         for i in 0..p.n_owned {
             if p.kind[i] == FLUID
@@ -210,87 +317,89 @@ pub fn run(
                 p.pack(i, &[Field::Gid, Field::Position, Field::Velocity], &mut words);
             }
         }
-        let gathered = solver.domain.gather_root(&words);
-        if rank == 0 {
-            centre_lines(&prm, &gathered)
+        let gathered = self.solver.domain.gather_root(&words);
+        if self.rank0() {
+            centre_lines(prm, &gathered)
         } else {
             (CentreLineMaxima::default(), None)
         }
-    } else {
-        (CentreLineMaxima::default(), None)
-    };
+    }
 
-    let last = solver.windows.last().copied().unwrap_or_default();
-    let mut stage_seconds: BTreeMap<String, f64> = solver
-        .pipeline
-        .stage_names()
-        .into_iter()
-        .zip(&solver.pipeline.timers)
-        .map(|(n, t)| (n.to_string(), t.as_secs_f64()))
-        .collect();
-    stage_seconds.insert("halo_exchange".into(), solver.t_exchange.as_secs_f64());
-    stage_seconds.insert("neighbour_search".into(), solver.t_neighbours.as_secs_f64());
-    stage_seconds.insert("integration".into(), solver.t_integrate.as_secs_f64());
-    let halo_words = solver.domain.sum_count(solver.domain.halo_words());
-    // de Vahl Davis's unit a/L with heat; the velocity scale (e.g. the lid speed) without; m/s
-    // in a scene with neither (a fluid at rest).
-    let unit_v = if prm.alpha > 0.0 {
+    /// Every stage's wall seconds, and the exchange's, the search's and the integration's.
+    fn stage_seconds(&self) -> BTreeMap<String, f64> {
+        let s = &self.solver;
+        let mut stages: BTreeMap<String, f64> = s
+            .pipeline
+            .stage_names()
+            .into_iter()
+            .zip(&s.pipeline.timers)
+            .map(|(n, t)| (n.to_string(), t.as_secs_f64()))
+            .collect();
+        stages.insert("halo_exchange".into(), s.t_exchange.as_secs_f64());
+        stages.insert("neighbour_search".into(), s.t_neighbours.as_secs_f64());
+        stages.insert("integration".into(), s.t_integrate.as_secs_f64());
+        stages
+    }
+
+    /// What `summary.json` holds (collective: the centre lines, the halo traffic, the wall time,
+    /// the memory and the energy budget are reduced over the ranks).
+    fn summary(&self, looped: Looped) -> Result<Summary> {
+        let (prm, solver) = (self.prm, &self.solver);
+        let (maxima, lid_driven) = self.centre_line_results();
+        let last = solver.windows.last().copied().unwrap_or_default();
+        let halo_words = solver.domain.sum_count(solver.domain.halo_words());
+        let steps = (solver.step - looped.first_step) as f64;
+        let unit_v = velocity_unit(prm);
+        Ok(Summary {
+            title: prm.title.clone(),
+            steps: solver.step,
+            time: solver.time,
+            wall_seconds: self.writer.wall_seconds(solver.domain.inner.ranks()),
+            ranks: solver.domain.size(),
+            particles: self.total,
+            fluid_particles: self.fluid,
+            steady: looped.steady,
+            rayleigh: prm.rayleigh,
+            prandtl: prm.prandtl,
+            nu_hot: last.nu_hot,
+            nu_cold: last.nu_cold,
+            u_max: maxima.u_max * unit_v,
+            y_u_max: maxima.y_u_max / prm.length,
+            v_max: maxima.v_max * unit_v,
+            x_v_max: maxima.x_v_max / prm.length,
+            velocity_unit: 1.0 / unit_v,
+            particle_updates_per_second: self.fluid as f64 * steps / looped.loop_seconds.max(1e-9),
+            loop_seconds: looped.loop_seconds,
+            communication_seconds: looped.communication_seconds,
+            simd: crate::simd::isa().name(),
+            reference: reference_for(prm.rayleigh, prm.prandtl),
+            lid_driven,
+            stage_seconds: self.stage_seconds(),
+            halo_bytes_per_step: 8.0 * halo_words as f64 / steps.max(1.0),
+            peak_memory_bytes: solver.domain.sum_count(procfs::status_bytes("VmHWM")),
+            library_memory_bytes: solver.domain.sum_count(procfs::status_bytes("RssFile")),
+            cpu_steal_fraction: looped.cpu_steal_fraction,
+            run_queue_fraction: looped.run_queue_fraction,
+            max_load_imbalance: solver.max_imbalance,
+            rebalances: solver.rebalances,
+            energy_budget: solver.energy_budget(),
+            history: solver.windows.clone(),
+            restarted_from: self.restarted_from.clone(),
+            stopped_by: looped.stopped_by,
+        })
+    }
+}
+
+/// The unit of the summary's speeds (reported in 1/unit): de Vahl Davis's a/L with heat; the
+/// velocity scale (e.g. the lid speed) without; m/s in a scene with neither (a fluid at rest).
+fn velocity_unit(prm: &Params) -> f64 {
+    if prm.alpha > 0.0 {
         prm.length / prm.alpha
     } else if prm.velocity_scale > 0.0 {
         1.0 / prm.velocity_scale
     } else {
         1.0
-    };
-    let summary = Summary {
-        title: prm.title.clone(),
-        steps: solver.step,
-        time: solver.time,
-        wall_seconds: writer.wall_seconds(solver.domain.inner.comm()),
-        ranks: size,
-        particles: total,
-        fluid_particles: fluid,
-        steady,
-        rayleigh: prm.rayleigh,
-        prandtl: prm.prandtl,
-        nu_hot: last.nu_hot,
-        nu_cold: last.nu_cold,
-        u_max: maxima.u_max * unit_v,
-        y_u_max: maxima.y_u_max / prm.length,
-        v_max: maxima.v_max * unit_v,
-        x_v_max: maxima.x_v_max / prm.length,
-        velocity_unit: 1.0 / unit_v,
-        particle_updates_per_second: fluid as f64 * (solver.step - first_step) as f64
-            / loop_seconds.max(1e-9),
-        loop_seconds,
-        communication_seconds,
-        simd: crate::simd::isa().name(),
-        reference: reference_for(prm.rayleigh, prm.prandtl),
-        lid_driven,
-        stage_seconds,
-        halo_bytes_per_step: 8.0 * halo_words as f64 / (solver.step - first_step).max(1) as f64,
-        peak_memory_bytes: solver.domain.sum_count(procfs::status_bytes("VmHWM")),
-        library_memory_bytes: solver.domain.sum_count(procfs::status_bytes("RssFile")),
-        cpu_steal_fraction,
-        run_queue_fraction,
-        max_load_imbalance: solver.max_imbalance,
-        rebalances: solver.rebalances,
-        energy_budget: solver.energy_budget(),
-        history: solver.windows.clone(),
-        restarted_from,
-        stopped_by,
-    };
-    if rank == 0 {
-        write_json(&opts.out.join("summary.json"), &summary)?;
     }
-    Ok(summary)
-}
-
-/// What a snapshot or checkpoint writes (the communicator, the particles, the solver's state),
-/// with the neighbour lists freed first (`Solver::release_neighbour_lists`), so that every write
-/// takes the place they held rather than adding to the run's peak.
-fn to_write(solver: &mut Solver<MpiDomain>) -> (&SimpleCommunicator, &Particles, SolverState) {
-    solver.release_neighbour_lists();
-    (solver.domain.inner.comm(), &solver.p, solver.state())
 }
 
 /// Centre-line maxima, and the lid-driven comparison when the scene is one, from gathered

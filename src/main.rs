@@ -134,7 +134,7 @@ fn main() {
             let result = thermosph::simd::init().and_then(|_| load(&case, &sets)).and_then(
                 |(_, prm, text, _)| {
                     driver::run(
-                        world.duplicate(),
+                        thermosph::domain::Ranks::new(world.duplicate()),
                         prm,
                         text,
                         &driver::RunOptions { out, max_steps, restart, timing },

@@ -4,6 +4,7 @@
 //! rank writes its contiguous block with one collective H5Dwrite per dataset; one field at a
 //! time keeps the memory this takes to a few words per particle.
 
+use crate::domain::Ranks;
 use crate::math::DIM;
 use crate::particles::{Field, Particles};
 use crate::restart::{self, RunState};
@@ -11,9 +12,6 @@ use crate::solver::SolverState;
 use anyhow::{ensure, Context, Result};
 use hdf5::types::VarLenUnicode;
 use hdf5_sys::{h5, h5d, h5p, h5s, h5t};
-use mpi::collective::{CommunicatorCollectives, SystemOperation};
-use mpi::topology::{Communicator, SimpleCommunicator};
-use mpi::traits::AsRaw;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -59,42 +57,39 @@ impl SnapshotWriter {
 
     /// Wall time of the run so far, over every invocation (s; the slowest rank's, the same on
     /// every rank). Collective.
-    pub fn wall_seconds(&self, comm: &SimpleCommunicator) -> f64 {
-        let mine = self.wall_before + self.clock.elapsed().as_secs_f64();
-        let mut slowest = 0.0;
-        comm.all_reduce_into(&mine, &mut slowest, SystemOperation::max());
-        slowest
+    pub fn wall_seconds(&self, ranks: &Ranks) -> f64 {
+        ranks.max_f64(self.wall_before + self.clock.elapsed().as_secs_f64())
     }
 
     /// Write the next snapshot collectively (every rank must call this); `next_output` is the
     /// time of the one after it.
     pub fn snapshot(
         &mut self,
-        comm: &SimpleCommunicator,
+        ranks: &Ranks,
         p: &Particles,
         solver: SolverState,
         next_output: f64,
     ) -> Result<PathBuf> {
-        self.write_snapshot(comm, p, solver, next_output, false)
+        self.write_snapshot(ranks, p, solver, next_output, false)
     }
 
     /// Write the final snapshot of a run a guard stopped, as `snapshot`, marked so that no run
     /// continues from it (`RunState::stopped_by_guard`).
     pub fn guard_snapshot(
         &mut self,
-        comm: &SimpleCommunicator,
+        ranks: &Ranks,
         p: &Particles,
         solver: SolverState,
         next_output: f64,
     ) -> Result<PathBuf> {
-        self.write_snapshot(comm, p, solver, next_output, true)
+        self.write_snapshot(ranks, p, solver, next_output, true)
     }
 
     /// A guard's snapshot is `snap_NNNNNN_guard.h5`, so that a run continued from an earlier
     /// file, which numbers its snapshots from there, does not write over it.
     fn write_snapshot(
         &mut self,
-        comm: &SimpleCommunicator,
+        ranks: &Ranks,
         p: &Particles,
         solver: SolverState,
         next_output: f64,
@@ -110,11 +105,11 @@ impl SnapshotWriter {
             solver,
             next_output,
             snapshots: self.written.clone(),
-            wall_seconds: self.wall_seconds(comm),
+            wall_seconds: self.wall_seconds(ranks),
             stopped_by_guard,
         };
-        let path = self.write(comm, p, &name, &state)?;
-        if comm.rank() == 0 {
+        let path = self.write(ranks, p, &name, &state)?;
+        if ranks.rank() == 0 {
             self.write_xdmf()?;
         }
         Ok(path)
@@ -123,7 +118,7 @@ impl SnapshotWriter {
     /// Write a checkpoint collectively and delete all but the newest `keep` checkpoints.
     pub fn checkpoint(
         &mut self,
-        comm: &SimpleCommunicator,
+        ranks: &Ranks,
         p: &Particles,
         solver: SolverState,
         next_output: f64,
@@ -134,11 +129,11 @@ impl SnapshotWriter {
             solver,
             next_output,
             snapshots: self.written.clone(),
-            wall_seconds: self.wall_seconds(comm),
+            wall_seconds: self.wall_seconds(ranks),
             stopped_by_guard: false,
         };
-        let path = self.write(comm, p, &name, &state)?;
-        if comm.rank() == 0 {
+        let path = self.write(ranks, p, &name, &state)?;
+        if ranks.rank() == 0 {
             let mut old: Vec<PathBuf> = std::fs::read_dir(&self.dir)?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|q| {
@@ -153,37 +148,33 @@ impl SnapshotWriter {
                     .with_context(|| format!("removing the old checkpoint {}", q.display()))?;
             }
         }
-        comm.barrier();
+        ranks.barrier();
         Ok(path)
     }
 
     /// Write `name` under a temporary name and rename it into place once complete and closed,
     /// so a run killed at any moment leaves every earlier file whole and no partial file under
     /// a restart file's name.
-    fn write(
-        &self,
-        comm: &SimpleCommunicator,
-        p: &Particles,
-        name: &str,
-        state: &RunState,
-    ) -> Result<PathBuf> {
+    fn write(&self, ranks: &Ranks, p: &Particles, name: &str, state: &RunState) -> Result<PathBuf> {
         let path = self.dir.join(name);
         let partial = self.dir.join(format!("{name}.partial"));
-        let plan = Redistribution::new(comm, p, self.total);
-        let mut sum = 0u64;
-        comm.all_reduce_into(&self.checksum(p), &mut sum, SystemOperation::sum());
+        let plan = Redistribution::new(ranks, p, self.total);
+        let mut checksum = [self.checksum(p)];
+        ranks.sum_u64(&mut checksum);
         let attrs = Attributes {
+            step: state.solver.step,
+            time: state.solver.time,
             state: serde_json::to_string(state)?,
-            checksum: sum,
+            checksum: checksum[0],
             case_text: &self.case_text,
         };
-        write_file(comm, &partial, &self.fields, self.total, &plan, p, &state.solver, &attrs)
+        write_file(ranks, &partial, &self.fields, self.total, &plan, p, &attrs)
             .with_context(|| format!("writing {}", partial.display()))?;
-        if comm.rank() == 0 {
+        if ranks.rank() == 0 {
             std::fs::rename(&partial, &path)
                 .with_context(|| format!("renaming {} into place", partial.display()))?;
         }
-        comm.barrier();
+        ranks.barrier();
         Ok(path)
     }
 
@@ -267,8 +258,8 @@ struct Redistribution {
 
 impl Redistribution {
     /// The plan for `p`'s owned particles of `total` (collective: the global ids are sent once).
-    fn new(comm: &SimpleCommunicator, p: &Particles, total: u64) -> Self {
-        let size = comm.size() as u64;
+    fn new(ranks: &Ranks, p: &Particles, total: u64) -> Self {
+        let size = ranks.size() as u64;
         let block_start = |r: u64| r * total / size;
         let starts: Vec<u64> = (0..size).map(block_start).collect();
         let mut to: Vec<Vec<usize>> = vec![Vec::new(); size as usize];
@@ -279,17 +270,18 @@ impl Redistribution {
             .iter()
             .map(|owned| owned.iter().map(|&i| f64::from_bits(p.gid[i])).collect())
             .collect();
-        let start = block_start(comm.rank() as u64);
-        let rows = crate::domain::all_to_all_words(comm, gids)
+        let start = block_start(ranks.rank() as u64);
+        let rows = ranks
+            .all_to_all_words(gids)
             .into_iter()
             .map(|g| (g.to_bits() - start) as usize)
             .collect();
-        Self { to, start, count: (block_start(comm.rank() as u64 + 1) - start) as usize, rows }
+        Self { to, start, count: (block_start(ranks.rank() as u64 + 1) - start) as usize, rows }
     }
 
     /// This rank's block of field `f`, rows in global-id order (collective: every rank asks for
     /// the same fields in the same order).
-    fn block(&self, comm: &SimpleCommunicator, p: &Particles, f: Field) -> Vec<f64> {
+    fn block(&self, ranks: &Ranks, p: &Particles, f: Field) -> Vec<f64> {
         let column = p.column(f).expect("a field the writer lists");
         let w = column.width();
         let per_rank = self.to.iter().map(|owned| {
@@ -297,7 +289,7 @@ impl Redistribution {
             column.write_records(owned, &mut buf, w, 0);
             buf
         });
-        let recv = crate::domain::all_to_all_words(comm, per_rank.collect());
+        let recv = ranks.all_to_all_words(per_rank.collect());
         let mut block = vec![0.0; self.count * w];
         for (&row, values) in self.rows.iter().zip(recv.chunks_exact(w)) {
             block[row * w..(row + 1) * w].copy_from_slice(values);
@@ -306,30 +298,29 @@ impl Redistribution {
     }
 }
 
-/// The file attributes besides step, time and ranks.
+/// The file attributes besides ranks.
 struct Attributes<'a> {
+    step: u64,
+    time: f64,
     state: String,
     checksum: u64,
     case_text: &'a str,
 }
 
-#[allow(clippy::too_many_arguments)]
 fn write_file(
-    comm: &SimpleCommunicator,
+    ranks: &Ranks,
     path: &Path,
     fields: &[(Field, usize)],
     total: u64,
     plan: &Redistribution,
     p: &Particles,
-    solver: &SolverState,
     attrs: &Attributes,
 ) -> Result<()> {
     let (start, count) = (plan.start, plan.count);
-    let file =
-        hdf5::File::with_options().with_fapl(|p| p.mpio(comm.as_raw(), None)).create(path)?;
-    file.new_attr::<u64>().create("step")?.write_scalar(&solver.step)?;
-    file.new_attr::<f64>().create("time")?.write_scalar(&solver.time)?;
-    file.new_attr::<u64>().create("ranks")?.write_scalar(&(comm.size() as u64))?;
+    let file = ranks.create_file(path)?;
+    file.new_attr::<u64>().create("step")?.write_scalar(&attrs.step)?;
+    file.new_attr::<f64>().create("time")?.write_scalar(&attrs.time)?;
+    file.new_attr::<u64>().create("ranks")?.write_scalar(&(ranks.size() as u64))?;
     let text =
         |s: &str| s.parse::<VarLenUnicode>().map_err(|e| anyhow::anyhow!("attribute text: {e:?}"));
     file.new_attr::<VarLenUnicode>().create("case")?.write_scalar(&text(attrs.case_text)?)?;
@@ -340,7 +331,7 @@ fn write_file(
     for &(f, fw) in fields {
         let shape: Vec<usize> =
             if fw == 1 { vec![total as usize] } else { vec![total as usize, fw] };
-        let block = plan.block(comm, p, f);
+        let block = plan.block(ranks, p, f);
         let ds;
         match f {
             Field::Gid => {

@@ -76,11 +76,8 @@ impl<D: Domain> Domain for PeriodicY<D> {
         let first = p.len() - self.src.len();
         p.set_packed(first, fields, &p.records(&self.src, fields));
     }
-    fn min(&self, x: f64) -> f64 {
-        self.inner.min(x)
-    }
-    fn max(&self, x: f64) -> f64 {
-        self.inner.max(x)
+    fn max_all(&self, xs: &mut [f64]) {
+        self.inner.max_all(xs)
     }
     fn sum_exact(&self, sums: &mut [ExactSum]) {
         self.inner.sum_exact(sums)

@@ -10,13 +10,11 @@
 //! not matter). A rank reading a file keeps only its strip's particles and adds its part. A
 //! guard's final snapshot (`RunState::stopped_by_guard`) is refused: it is kept for inspection.
 
-use crate::domain::MpiDomain;
+use crate::domain::{MpiDomain, Ranks};
 use crate::math::DIM;
 use crate::particles::{Field, Particles};
 use crate::solver::SolverState;
 use anyhow::{bail, ensure, Context, Result};
-use mpi::collective::{CommunicatorCollectives, SystemOperation};
-use mpi::topology::{Communicator, SimpleCommunicator};
 use std::path::{Path, PathBuf};
 
 /// Value of the `format` attribute.
@@ -79,7 +77,7 @@ pub fn checksum(records: &[f64], width: usize) -> u64 {
 
 /// Read and check `path` for the case whose effective TOML is `case_text`, which has `count`
 /// particles with the fields of `empty` (the case's particles, none of them). Collective over
-/// `comm`: every rank reads the x coordinates and cuts the strips balanced for them, then keeps
+/// `ranks`: every rank reads the x coordinates and cuts the strips balanced for them, then keeps
 /// only its own strip's particles, reading one dataset at a time; the checksum is the sum of the
 /// ranks' parts. Whatever happens on a rank, the ranks then make the same two reductions, so they
 /// all accept or all reject the file.
@@ -88,16 +86,14 @@ pub fn read(
     case_text: &str,
     empty: &Particles,
     count: u64,
-    comm: &SimpleCommunicator,
+    ranks: &Ranks,
 ) -> Result<Restart> {
-    let strip =
-        read_strip(path, case_text, empty, count, comm.size() as usize, comm.rank() as usize);
-    let mine = [u64::from(strip.is_err()), strip.as_ref().map_or(0, |s| s.checksum_part)];
-    let mut sums = [0u64; 2];
-    comm.all_reduce_into(&mine[..], &mut sums[..], SystemOperation::sum());
+    let strip = read_strip(path, case_text, empty, count, ranks.size(), ranks.rank());
+    let mut sums = [u64::from(strip.is_err()), strip.as_ref().map_or(0, |s| s.checksum_part)];
+    ranks.sum_u64(&mut sums);
     // What each rank read of the file's record must be the same, or ranks that see different
     // files under one name could decide differently.
-    let same_record = same_on_every_rank(comm, strip.as_ref().map_or(0, |s| s.record));
+    let same_record = same_on_every_rank(ranks, strip.as_ref().map_or(0, |s| s.record));
     let s = strip?;
     ensure!(sums[0] == 0, "{}: {} other rank(s) could not read it", path.display(), sums[0]);
     ensure!(
@@ -112,9 +108,9 @@ pub fn read(
 
 /// Whether every rank passed the same `x` (collective): the largest of x and of !x over the
 /// ranks are x and !x only if no rank's x differs.
-fn same_on_every_rank(comm: &SimpleCommunicator, x: u64) -> bool {
-    let mut most = [0u64; 2];
-    comm.all_reduce_into(&[x, !x][..], &mut most[..], SystemOperation::max());
+fn same_on_every_rank(ranks: &Ranks, x: u64) -> bool {
+    let mut most = [x, !x];
+    ranks.max_u64(&mut most);
     most == [x, !x]
 }
 
@@ -145,65 +141,9 @@ fn read_strip(
     let f = hdf5::File::open(path).map_err(|e| {
         anyhow::anyhow!("{}: not a readable HDF5 file ({e}); it may be truncated", path.display())
     })?;
-    let attr_text = |name: &str| -> Result<String> {
-        let a = f.attr(name).map_err(|_| {
-            anyhow::anyhow!(
-                "{}: not a thermosph restart file: no `{name}` attribute",
-                path.display()
-            )
-        })?;
-        let v: hdf5::types::VarLenUnicode = a
-            .read_scalar()
-            .with_context(|| format!("{}: reading attribute `{name}`", path.display()))?;
-        Ok(v.as_str().to_string())
-    };
-    let attr_u64 = |name: &str| -> Result<u64> {
-        f.attr(name).and_then(|a| a.read_scalar::<u64>()).map_err(|_| {
-            anyhow::anyhow!(
-                "{}: not a thermosph restart file: no `{name}` attribute",
-                path.display()
-            )
-        })
-    };
-    let format = attr_text("format")?;
-    ensure!(format == FORMAT, "{}: format is {format:?}, not {FORMAT:?}", path.display());
-    let version = attr_u64("format_version")?;
-    ensure!(
-        version == FORMAT_VERSION,
-        "{}: format version {version}; this thermosph reads version {FORMAT_VERSION}",
-        path.display()
-    );
-    same_case(&attr_text("case")?, case_text)
-        .with_context(|| format!("{} was written by another case", path.display()))?;
-    let state_text = attr_text("state")?;
-    let state: RunState = serde_json::from_str(&state_text)
-        .with_context(|| format!("{}: the `state` attribute", path.display()))?;
-    ensure!(!state.stopped_by_guard, "{}: a guard stopped the run in this state, after step {}: it is kept for inspection, not to continue from", path.display(), state.solver.step);
-
-    let fields = empty.fields();
-    let expected: Vec<&str> = fields.iter().map(|f| f.name()).collect();
-    // Dataset `field`, whole, as f64 words (integers bit for bit), `width` words a particle.
-    let words_of = |field: Field, width: usize| -> Result<Vec<f64>> {
-        let name = field.name();
-        let ds = f.dataset(name).map_err(|_| {
-            anyhow::anyhow!("{}: no dataset `{name}`; this case needs {expected:?}", path.display())
-        })?;
-        let words: Vec<f64> = match field {
-            Field::Gid => ds.read_raw::<u64>().map(|v| v.into_iter().map(f64::from_bits).collect()),
-            Field::Kind => ds.read_raw::<u8>().map(|v| v.into_iter().map(f64::from).collect()),
-            _ => ds.read_raw::<f64>(),
-        }
-        .with_context(|| format!("{}: reading dataset `{name}`", path.display()))?;
-        let needed = count * width as u64;
-        ensure!(
-            words.len() as u64 == needed,
-            "{}: dataset `{name}` holds {} values, this case needs {needed}",
-            path.display(),
-            words.len()
-        );
-        Ok(words)
-    };
-    let xs: Vec<f64> = words_of(Field::Position, DIM)?.into_iter().step_by(DIM).collect();
+    let (state, state_text) = read_state(&f, path, case_text)?;
+    let file = Datasets { f: &f, path, count, fields: empty.fields() };
+    let xs: Vec<f64> = file.words(Field::Position, DIM)?.into_iter().step_by(DIM).collect();
     let bad = xs.iter().filter(|x| !x.is_finite()).count();
     ensure!(
         bad == 0,
@@ -213,32 +153,109 @@ fn read_strip(
     let cuts = MpiDomain::balanced_cuts(xs.clone(), ranks);
     let (lo, hi) = MpiDomain::strip_of(&cuts, rank);
     let keep: Vec<bool> = xs.into_iter().map(|x| x >= lo && x < hi).collect();
-    let mine = keep.iter().filter(|&&k| k).count();
-
-    let width = empty.width(&fields);
-    let mut records = vec![0.0f64; mine * width];
-    let mut offset = 0;
-    for &field in &fields {
-        let w = empty.column(field).expect("listed field").width();
-        let words = words_of(field, w)?;
-        let kept = words.chunks_exact(w).zip(&keep).filter(|(_, &k)| k).map(|(chunk, _)| chunk);
-        for (record, chunk) in records.chunks_exact_mut(width).zip(kept) {
-            record[offset..offset + w].copy_from_slice(chunk);
-        }
-        offset += w;
-    }
-    let checksum = attr_u64("checksum")?;
+    let records = file.kept_records(empty, &keep)?;
+    let checksum = attr_u64(&f, path, "checksum")?;
     let mut particles = empty.clone();
-    particles.push_packed(&records, &fields);
+    particles.push_packed(&records, &file.fields);
     particles.n_owned = particles.len();
     Ok(Strip {
         cuts,
         particles,
         state,
-        checksum_part: self::checksum(&records, width),
+        checksum_part: self::checksum(&records, empty.width(&file.fields)),
         checksum,
         record: hash_bytes(checksum, state_text.as_bytes()),
     })
+}
+
+/// The error of a file without the attribute `name`.
+fn no_attribute(path: &Path, name: &str) -> anyhow::Error {
+    anyhow::anyhow!("{}: not a thermosph restart file: no `{name}` attribute", path.display())
+}
+
+/// Text attribute `name` of the file `f` at `path`.
+fn attr_text(f: &hdf5::File, path: &Path, name: &str) -> Result<String> {
+    let a = f.attr(name).map_err(|_| no_attribute(path, name))?;
+    let v: hdf5::types::VarLenUnicode = a
+        .read_scalar()
+        .with_context(|| format!("{}: reading attribute `{name}`", path.display()))?;
+    Ok(v.as_str().to_string())
+}
+
+/// Integer attribute `name` of the file `f` at `path`.
+fn attr_u64(f: &hdf5::File, path: &Path, name: &str) -> Result<u64> {
+    f.attr(name).and_then(|a| a.read_scalar::<u64>()).map_err(|_| no_attribute(path, name))
+}
+
+/// The file's format, version and case checked, and its run state with the state's text.
+fn read_state(f: &hdf5::File, path: &Path, case_text: &str) -> Result<(RunState, String)> {
+    let format = attr_text(f, path, "format")?;
+    ensure!(format == FORMAT, "{}: format is {format:?}, not {FORMAT:?}", path.display());
+    let version = attr_u64(f, path, "format_version")?;
+    ensure!(
+        version == FORMAT_VERSION,
+        "{}: format version {version}; this thermosph reads version {FORMAT_VERSION}",
+        path.display()
+    );
+    same_case(&attr_text(f, path, "case")?, case_text)
+        .with_context(|| format!("{} was written by another case", path.display()))?;
+    let state_text = attr_text(f, path, "state")?;
+    let state: RunState = serde_json::from_str(&state_text)
+        .with_context(|| format!("{}: the `state` attribute", path.display()))?;
+    ensure!(!state.stopped_by_guard, "{}: a guard stopped the run in this state, after step {}: it is kept for inspection, not to continue from", path.display(), state.solver.step);
+    Ok((state, state_text))
+}
+
+/// The particle datasets of an open restart file of `count` particles, for a case with `fields`.
+struct Datasets<'a> {
+    f: &'a hdf5::File,
+    path: &'a Path,
+    count: u64,
+    fields: Vec<Field>,
+}
+
+impl Datasets<'_> {
+    /// Dataset `field`, whole, as f64 words (integers bit for bit), `width` words a particle.
+    fn words(&self, field: Field, width: usize) -> Result<Vec<f64>> {
+        let (name, path) = (field.name(), self.path);
+        let ds = self.f.dataset(name).map_err(|_| {
+            let expected: Vec<&str> = self.fields.iter().map(|f| f.name()).collect();
+            anyhow::anyhow!("{}: no dataset `{name}`; this case needs {expected:?}", path.display())
+        })?;
+        let words: Vec<f64> = match field {
+            Field::Gid => ds.read_raw::<u64>().map(|v| v.into_iter().map(f64::from_bits).collect()),
+            Field::Kind => ds.read_raw::<u8>().map(|v| v.into_iter().map(f64::from).collect()),
+            _ => ds.read_raw::<f64>(),
+        }
+        .with_context(|| format!("{}: reading dataset `{name}`", path.display()))?;
+        let needed = self.count * width as u64;
+        ensure!(
+            words.len() as u64 == needed,
+            "{}: dataset `{name}` holds {} values, this case needs {needed}",
+            path.display(),
+            words.len()
+        );
+        Ok(words)
+    }
+
+    /// The records (every field, in `fields` order, as `empty` packs them) of the particles
+    /// `keep` marks, read one dataset at a time.
+    fn kept_records(&self, empty: &Particles, keep: &[bool]) -> Result<Vec<f64>> {
+        let mine = keep.iter().filter(|&&k| k).count();
+        let width = empty.width(&self.fields);
+        let mut records = vec![0.0f64; mine * width];
+        let mut offset = 0;
+        for &field in &self.fields {
+            let w = empty.column(field).expect("listed field").width();
+            let words = self.words(field, w)?;
+            let kept = words.chunks_exact(w).zip(keep).filter(|(_, &k)| k).map(|(chunk, _)| chunk);
+            for (record, chunk) in records.chunks_exact_mut(width).zip(kept) {
+                record[offset..offset + w].copy_from_slice(chunk);
+            }
+            offset += w;
+        }
+        Ok(records)
+    }
 }
 
 /// The restart files in `dir` (snapshots and checkpoints), newest step first.
@@ -267,7 +284,7 @@ pub fn latest(
     case_text: &str,
     empty: &Particles,
     count: u64,
-    comm: &SimpleCommunicator,
+    ranks: &Ranks,
 ) -> Result<(Restart, Vec<String>)> {
     // Every rank must see the same files, in the same order, or they would read different ones.
     let found = candidates(dir);
@@ -276,12 +293,12 @@ pub fn latest(
             hash_bytes(mix(h ^ step), path.as_os_str().as_encoded_bytes())
         })
     });
-    let same = same_on_every_rank(comm, print);
+    let same = same_on_every_rank(ranks, print);
     let found = found?;
     ensure!(same, "the ranks see different restart files in {}: a run continues only from a folder they all share", dir.display());
     let mut skipped = Vec::new();
     for (_, path) in found {
-        match read(&path, case_text, empty, count, comm) {
+        match read(&path, case_text, empty, count, ranks) {
             Ok(r) => return Ok((r, skipped)),
             Err(e) => skipped.push(format!("{e:#}")),
         }

@@ -135,13 +135,25 @@ fn temperature_scale(prm: &Params) -> f64 {
     }
 }
 
+/// A guard's flag in a max-reduction: 1 where it tripped, else 0.
+fn tripped(cause: &Option<String>) -> f64 {
+    if cause.is_some() {
+        1.0
+    } else {
+        0.0
+    }
+}
+
 impl<D: Domain> Solver<D> {
     /// Set up from this rank's particles, computing the initial rates and time step.
     pub fn new(prm: Params, p: Particles, domain: D) -> anyhow::Result<Self> {
         let domain = PeriodicY::new(domain, prm.periodic_y.then_some(prm.height), prm.support);
         let mut s = Self::blank(prm, p, domain);
         s.compute_rates()?;
-        (s.dt, s.v_max) = s.time_step()?;
+        let (v, a) = timestep::local_maxima(&s.p);
+        let mut maxima = [v, a];
+        s.domain.max_all(&mut maxima);
+        (s.dt, s.v_max) = s.time_step(maxima)?;
         s.thermal_energy_start = s.thermal_energy();
         Ok(s)
     }
@@ -326,12 +338,10 @@ impl<D: Domain> Solver<D> {
         }
     }
 
-    /// The global time step from the four limits, and the global largest speed.
-    /// A case's fixed time step must stay within the limits, and no step may fall below the
-    /// floor: either stops the run (a guard).
-    fn time_step(&self) -> anyhow::Result<(f64, f64)> {
-        let (v, a) = timestep::local_maxima(&self.p);
-        let (v, a) = (self.domain.max(v), self.domain.max(a));
+    /// The time step from the four limits given the global largest speed and acceleration,
+    /// and that speed. A case's fixed time step must stay within the limits, and no step may
+    /// fall below the floor: either stops the run (a guard).
+    fn time_step(&self, [v, a]: [f64; 2]) -> anyhow::Result<(f64, f64)> {
         let c0 = if self.prm.flow { self.prm.c0 } else { 0.0 };
         let nu = if self.prm.flow { self.prm.nu } else { 0.0 };
         let alpha = if self.prm.thermal { self.prm.alpha_max } else { 0.0 };
@@ -364,8 +374,17 @@ impl<D: Domain> Solver<D> {
         }
     }
 
-    /// One kick-drift-kick step.
+    /// One kick-drift-kick step, with no stop request (see `advance_with_stop`).
     pub fn advance(&mut self) -> anyhow::Result<()> {
+        self.advance_with_stop(0.0).map(drop)
+    }
+
+    /// One kick-drift-kick step, with `stop` this rank's stop request (`stop::Request::code`);
+    /// returns the largest over the ranks. Where the particles move, the ranks agree once in the
+    /// middle of the step whether a particle escaped in the drift (the exchange needs them all
+    /// inside); all else the step needs from the other ranks they agree in one fused reduction
+    /// at its end (`end_of_step`).
+    pub fn advance_with_stop(&mut self, stop: f64) -> anyhow::Result<f64> {
         let dt = self.dt;
         let t = Instant::now();
         self.kick(0.5 * dt);
@@ -408,15 +427,32 @@ impl<D: Domain> Solver<D> {
             total.add(0.5 * dt * (before + now.value()));
         }
         self.accumulate(dt);
-        self.guard(self.step, guards::unphysical(&self.p, &self.prm))?;
-        (self.dt, self.v_max) = self.time_step()?;
-        Ok(())
+        self.end_of_step(stop)
+    }
+
+    /// The step's one fused reduction, of what the ranks must agree on as it ends: whether a
+    /// state is unphysical (a guard), the largest fluid speed and acceleration (the next time
+    /// step) and the stop request, whose largest over the ranks is returned. A maximum is exact,
+    /// so fused or not the values are the same bits.
+    fn end_of_step(&mut self, stop: f64) -> anyhow::Result<f64> {
+        let unphysical = guards::unphysical(&self.p, &self.prm);
+        let (v, a) = timestep::local_maxima(&self.p);
+        let mut agreed = [tripped(&unphysical), v, a, stop];
+        self.domain.max_all(&mut agreed);
+        let [unphysical_anywhere, v, a, stop] = agreed;
+        if unphysical_anywhere > 0.0 {
+            return Err(GuardStop { step: self.step, cause: unphysical }.into());
+        }
+        (self.dt, self.v_max) = self.time_step([v, a])?;
+        Ok(stop)
     }
 
     /// Agree over all ranks whether a guard tripped on any after `step` steps: then every rank
     /// stops with a `GuardStop`, carrying `cause` where it tripped.
     fn guard(&self, step: u64, cause: Option<String>) -> anyhow::Result<()> {
-        if self.domain.max(if cause.is_some() { 1.0 } else { 0.0 }) > 0.0 {
+        let mut anywhere = [tripped(&cause)];
+        self.domain.max_all(&mut anywhere);
+        if anywhere[0] > 0.0 {
             return Err(GuardStop { step, cause }.into());
         }
         Ok(())
@@ -517,5 +553,134 @@ impl<D: Domain> Solver<D> {
         let p = &self.p;
         let Some(vel) = &p.vel else { return Vector::zeros() };
         (0..p.n_owned).filter(|&i| p.kind[i] == FLUID).map(|i| vel[i] * self.prm.mass).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::SerialDomain;
+    use crate::particles::Field;
+    use crate::setup::initial_particles;
+    use std::cell::Cell;
+
+    /// Calls of each collective kind.
+    #[derive(Debug, Default, Clone, Copy, PartialEq)]
+    struct Calls {
+        max_all: u64,
+        sum_exact: u64,
+        sum_count: u64,
+        gather_root: u64,
+        imbalance: u64,
+    }
+
+    /// The serial domain, counting its collectives.
+    #[derive(Default)]
+    struct Counting {
+        inner: SerialDomain,
+        calls: Cell<Calls>,
+    }
+
+    impl Counting {
+        fn count(&self, kind: impl FnOnce(&mut Calls) -> &mut u64) {
+            let mut calls = self.calls.get();
+            *kind(&mut calls) += 1;
+            self.calls.set(calls);
+        }
+    }
+
+    impl Domain for Counting {
+        fn rank(&self) -> usize {
+            self.inner.rank()
+        }
+        fn size(&self) -> usize {
+            self.inner.size()
+        }
+        fn exchange(&mut self, p: &mut Particles, halo: &[Field]) -> anyhow::Result<()> {
+            self.inner.exchange(p, halo)
+        }
+        fn refresh_halo(&mut self, p: &mut Particles, fields: &[Field]) {
+            self.inner.refresh_halo(p, fields)
+        }
+        fn max_all(&self, xs: &mut [f64]) {
+            self.count(|c| &mut c.max_all);
+            self.inner.max_all(xs)
+        }
+        fn sum_exact(&self, sums: &mut [ExactSum]) {
+            self.count(|c| &mut c.sum_exact);
+            self.inner.sum_exact(sums)
+        }
+        fn sum_count(&self, x: u64) -> u64 {
+            self.count(|c| &mut c.sum_count);
+            self.inner.sum_count(x)
+        }
+        fn gather_root(&self, words: &[f64]) -> Vec<f64> {
+            self.count(|c| &mut c.gather_root);
+            self.inner.gather_root(words)
+        }
+        fn halo_words(&self) -> u64 {
+            self.inner.halo_words()
+        }
+        fn imbalance(&self, n_owned: usize) -> f64 {
+            self.count(|c| &mut c.imbalance);
+            self.inner.imbalance(n_owned)
+        }
+        fn rebalance(&mut self, p: &mut Particles) -> bool {
+            self.inner.rebalance(p)
+        }
+    }
+
+    /// A solver of the shipped case `name` with `sets` on a counting domain.
+    fn counted(name: &str, sets: &[&str]) -> Solver<Counting> {
+        let path = format!("{}/cases/{name}", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(path).expect("shipped case");
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let (_, prm) = crate::params::load(&text, &sets).expect("valid case");
+        Solver::new(prm.clone(), initial_particles(&prm), Counting::default()).expect("starts")
+    }
+
+    /// The collectives of `steps` steps of `s`, and the windows they closed.
+    fn steps(s: &mut Solver<Counting>, steps: u64) -> (Calls, u64) {
+        s.domain.inner.calls.take();
+        let windows = s.windows.len();
+        for _ in 0..steps {
+            s.advance_with_stop(0.0).expect("a step");
+        }
+        (s.domain.inner.calls.get(), (s.windows.len() - windows) as u64)
+    }
+
+    /// A heated cavity with shifting, where every flag is live (a particle may escape in the
+    /// drift, a state be unphysical, |v| and |a| limit the time step, a stop be requested):
+    /// the escape guard's reduction before the exchange (which needs every particle inside),
+    /// and one fused reduction at the end of the step, where there were five. Exact sums only
+    /// where a steady-state window closes, a load count every `run.rebalance_steps`.
+    #[test]
+    fn a_moving_step_makes_the_escape_guards_reduction_and_one_fused_one() {
+        let mut s = counted(
+            "cavity_ra1e5_boussinesq.toml",
+            &["resolution.nx=16", "run.rebalance_steps=10"],
+        );
+        assert!(s.prm.flow && s.prm.thermal && s.prm.shifting > 0.0 && s.p.shift.is_some());
+        // Set up: the maxima of the first time step, and the thermal energy at the start.
+        let start = Calls { max_all: 1, sum_exact: 1, ..Calls::default() };
+        assert_eq!(s.domain.inner.calls.get(), start);
+        // Windows of a few steps, so that some close.
+        s.prm.steady_window = 4.5 * s.dt;
+        let (calls, windows) = steps(&mut s, 25);
+        assert!(windows >= 4, "{windows} windows closed");
+        let each = Calls { max_all: 2 * 25, sum_exact: windows, imbalance: 3, ..Calls::default() };
+        assert_eq!(calls, each);
+    }
+
+    /// Where the particles never move (pure conduction) there is no escape guard: one reduction
+    /// a step.
+    #[test]
+    fn a_step_without_flow_makes_one_fused_reduction() {
+        let mut s = counted("slab_conduction_jump.toml", &[]);
+        assert!(!s.prm.flow);
+        s.prm.steady_window = 4.5 * s.dt;
+        let (calls, windows) = steps(&mut s, 25);
+        assert!(windows >= 4, "{windows} windows closed");
+        assert_eq!(calls, Calls { max_all: 25, sum_exact: windows, ..Calls::default() });
     }
 }

@@ -1,9 +1,8 @@
 //! Stopping a run from outside, as batch systems do: SIGINT or SIGTERM to any rank, or a file
-//! named `STOP` in the output folder. The run notices at the end of a step, writes a
-//! checkpoint and exits cleanly; `--restart latest` continues it.
+//! named `STOP` in the output folder. The ranks agree at the end of a step, write a
+//! checkpoint and exit cleanly; `--restart latest` continues it.
 
-use crate::domain::Domain;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicI32, Ordering};
 
 const SIGINT: i32 = 2;
@@ -31,29 +30,47 @@ pub fn install() {
     }
 }
 
-/// Why the run must stop, agreed by all ranks (collective; every rank calls it each step):
-/// a signal on any rank, or `dir/STOP` seen by rank 0. The STOP file is removed so the
-/// continued run does not stop at once.
-pub fn requested(domain: &dyn Domain, dir: &Path) -> Option<&'static str> {
-    let stop_file = dir.join("STOP");
-    let mut code = match RECEIVED.load(Ordering::SeqCst) {
-        SIGTERM => 3.0,
-        SIGINT => 2.0,
-        _ => 0.0,
-    };
-    let file_seen = domain.rank() == 0 && stop_file.exists();
-    if file_seen {
-        code = f64::max(code, 1.0);
+/// This rank's stop request as a step begins: the ranks agree on it in the step's one fused
+/// reduction (`Solver::advance_with_stop`), so every rank stops after the same step.
+#[derive(Debug)]
+pub struct Request {
+    /// 3: SIGTERM, 2: SIGINT, 1: a STOP file, 0: none (the largest over the ranks wins).
+    code: f64,
+    /// `dir/STOP`, where rank 0 saw it.
+    stop_file: Option<PathBuf>,
+}
+
+impl Request {
+    /// A signal received on this rank, or on rank 0 a file `dir/STOP`.
+    pub fn observe(rank0: bool, dir: &Path) -> Self {
+        let code = match RECEIVED.load(Ordering::SeqCst) {
+            SIGTERM => 3.0,
+            SIGINT => 2.0,
+            _ => 0.0,
+        };
+        let stop_file = Some(dir.join("STOP")).filter(|f| rank0 && f.exists());
+        let code = if stop_file.is_some() { f64::max(code, 1.0) } else { code };
+        Self { code, stop_file }
     }
-    let reason = match domain.max(code) {
-        c if c >= 3.0 => "SIGTERM",
-        c if c >= 2.0 => "SIGINT",
-        c if c >= 1.0 => "a STOP file",
-        _ => return None,
-    };
-    if file_seen {
-        // Whoever made it may remove it first; either way it is gone.
-        let _ = std::fs::remove_file(stop_file);
+
+    /// The code this rank puts in the reduction.
+    pub fn code(&self) -> f64 {
+        self.code
     }
-    Some(reason)
+
+    /// Why the run must stop, given the largest `code` over the ranks. The STOP file is then
+    /// removed, so the continued run does not stop at once.
+    pub fn agreed(&self, code: f64) -> Option<&'static str> {
+        let reason = match code {
+            c if c >= 3.0 => "SIGTERM",
+            c if c >= 2.0 => "SIGINT",
+            c if c >= 1.0 => "a STOP file",
+            _ => return None,
+        };
+        if let Some(f) = &self.stop_file {
+            // Whoever made it may remove it first; either way it is gone.
+            let _ = std::fs::remove_file(f);
+        }
+        Some(reason)
+    }
 }
