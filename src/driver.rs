@@ -147,6 +147,7 @@ impl<'a> Run<'a> {
         Ok(run)
     }
 
+    /// Whether this is rank 0, which reports and writes the run's own files.
     fn rank0(&self) -> bool {
         self.solver.domain.rank() == 0
     }
@@ -161,6 +162,7 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
+    /// Write a checkpoint (collective) and keep only the newest `run.keep_checkpoints`.
     fn checkpoint(&mut self) -> Result<()> {
         self.solver.release_neighbour_lists();
         let (s, state) = (&self.solver, self.solver.state());
