@@ -15,7 +15,7 @@ use crate::progress::Progress;
 use crate::setup::{initial_particles_where, initial_x, particle_count};
 use crate::solver::Solver;
 use crate::summary::{write_json, Summary};
-use crate::{procfs, restart, stop};
+use crate::{init_from, procfs, restart, stop};
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -30,6 +30,9 @@ pub struct RunOptions {
     pub max_steps: Option<u64>,
     /// Continue from this snapshot or checkpoint; `latest`: the newest usable one in `out`.
     pub restart: Option<String>,
+    /// Start the fluid from this snapshot's temperature and velocity, mapped onto the case's
+    /// particles (`init_from`); the run itself starts at time 0. Excludes `restart`.
+    pub init_from: Option<PathBuf>,
     /// Write `timing.csv`: each step's wall time and time in the decomposition's MPI calls, on
     /// every rank.
     pub timing: bool,
@@ -44,8 +47,17 @@ pub fn run(ranks: Ranks, prm: Params, case_text: String, opts: &RunOptions) -> R
     let total = particle_count(&prm) as u64;
     // Before any particle is made: the ranks on this node must fit in its memory.
     crate::memory::check_fits(&prm, ranks.size() as u64, ranks.on_this_node() as u64)?;
+    if let (Some(r), Some(i)) = (&opts.restart, &opts.init_from) {
+        anyhow::bail!(
+            "--restart {r} and --init-from {} exclude each other: a restart continues a run, \
+             --init-from starts a new one",
+            i.display()
+        );
+    }
     let restart = read_restart(&ranks, &prm, &case_text, opts, total)?;
-    let mut run = Run::start(ranks, &prm, case_text, opts, restart, total)?;
+    let init =
+        opts.init_from.as_deref().map(|path| init_from::read(path, &prm, &ranks)).transpose()?;
+    let mut run = Run::start(ranks, &prm, case_text, opts, (restart, init), total)?;
     let looped = run.integrate()?;
     run.finish(looped)
 }
@@ -82,6 +94,7 @@ struct Run<'a> {
     total: u64,
     fluid: u64,
     restarted_from: Option<PathBuf>,
+    initialized_from: Option<PathBuf>,
 }
 
 /// What the time loop leaves for the summary.
@@ -97,14 +110,15 @@ struct Looped {
 
 impl<'a> Run<'a> {
     /// The domain with strips balanced for the particles as they are now, whose ranks each
-    /// hold only their own strip's particles (read from `restart`, or made anew), and the
-    /// solver on it; a new run writes its first snapshot.
+    /// hold only their own strip's particles (read from `restart`, or made anew, their fluid's
+    /// temperature and velocity mapped from `init` when given), and the solver on it; a new run
+    /// writes its first snapshot.
     fn start(
         ranks: Ranks,
         prm: &'a Params,
         case_text: String,
         opts: &'a RunOptions,
-        restart: Option<restart::Restart>,
+        (restart, init): (Option<restart::Restart>, Option<init_from::Source>),
         total: u64,
     ) -> Result<Self> {
         let restarted_from = restart.as_ref().map(|r| r.path.clone());
@@ -114,11 +128,12 @@ impl<'a> Run<'a> {
         };
         let domain = MpiDomain::new(ranks, &cuts, prm.support)?;
         let (lo, hi) = domain.strip();
-        let (mine, state) = match restart {
+        let (mut mine, state) = match restart {
             Some(r) => (r.particles, Some(r.state)),
             None => (initial_particles_where(prm, |r| r.x >= lo && r.x < hi), None),
         };
         let fluid = domain.sum_count(mine.kind.iter().filter(|&&k| k == FLUID).count() as u64);
+        let initialized_from = init.map(|src| initialize(&src, prm, &domain, &mut mine, fluid));
         let new_writer = |p: &Particles, snapshots, wall_before| {
             SnapshotWriter::new(&opts.out, total, case_text, p, snapshots, wall_before)
         };
@@ -134,7 +149,17 @@ impl<'a> Run<'a> {
                 (solver, writer, state.next_output)
             }
         };
-        let mut run = Self { prm, opts, solver, writer, next_output, total, fluid, restarted_from };
+        let mut run = Self {
+            prm,
+            opts,
+            solver,
+            writer,
+            next_output,
+            total,
+            fluid,
+            restarted_from,
+            initialized_from,
+        };
         match &run.restarted_from {
             None => run.snapshot()?,
             Some(from) if run.rank0() => eprintln!(
@@ -387,9 +412,34 @@ impl<'a> Run<'a> {
             energy_budget: solver.energy_budget(),
             history: solver.windows.clone(),
             restarted_from: self.restarted_from.clone(),
+            initialized_from: self.initialized_from.clone(),
             stopped_by: looped.stopped_by,
         })
     }
+}
+
+/// Map the temperature and velocity of `src` onto the owned fluid particles of `mine`
+/// (collective: the count of those that took the nearest snapshot particle is summed), report
+/// it on rank 0, and return the snapshot's path.
+fn initialize(
+    src: &init_from::Source,
+    prm: &Params,
+    domain: &MpiDomain,
+    mine: &mut Particles,
+    fluid: u64,
+) -> PathBuf {
+    let nearest = domain.sum_count(init_from::apply(src, prm, mine));
+    if domain.rank() == 0 {
+        eprintln!(
+            "thermosph: initialized from {} (step {}, {} fluid particles at dx {:.4e} m): \
+             temperature and velocity of {fluid} fluid particles, {nearest} from the nearest",
+            src.path.display(),
+            src.step,
+            src.fluid(),
+            src.dx,
+        );
+    }
+    src.path.clone()
 }
 
 /// The unit of the summary's speeds (reported in 1/unit): de Vahl Davis's a/L with heat; the

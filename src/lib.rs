@@ -14,6 +14,7 @@ pub mod domain;
 pub mod driver;
 pub mod exact_sum;
 pub mod guards;
+pub mod init_from;
 pub mod kernel;
 pub mod keys;
 pub mod math;

@@ -34,6 +34,10 @@ enum Command {
         /// the output folder. The case must match the file's in every key outside [run].
         #[arg(long, value_name = "FILE|latest")]
         restart: Option<String>,
+        /// Start a new run with the fluid's temperature and velocity mapped from this snapshot
+        /// (of the same box, any resolution): Shepard kernel interpolation of its fluid.
+        #[arg(long, value_name = "SNAPSHOT", conflicts_with = "restart")]
+        init_from: Option<PathBuf>,
         /// Write timing.csv: each step's wall time and time in the decomposition's MPI calls
         /// (halo exchange and refresh, migration, reductions), on every rank.
         #[arg(long)]
@@ -124,7 +128,7 @@ fn main() {
                 }
             }
         }
-        Command::Run { case, out, max_steps, sets, restart, timing } => {
+        Command::Run { case, out, max_steps, sets, restart, init_from, timing } => {
             map_large_buffers_alone();
             let universe = mpi::initialize().expect("MPI initialises once");
             install_abort_hook();
@@ -137,7 +141,7 @@ fn main() {
                         thermosph::domain::Ranks::new(world.duplicate()),
                         prm,
                         text,
-                        &driver::RunOptions { out, max_steps, restart, timing },
+                        &driver::RunOptions { out, max_steps, restart, init_from, timing },
                     )
                 },
             );

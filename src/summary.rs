@@ -94,6 +94,9 @@ pub struct Summary {
     pub history: Vec<crate::solver::WindowAverage>,
     /// The restart file this run continued from, if any.
     pub restarted_from: Option<PathBuf>,
+    /// The snapshot whose temperature and velocity the fluid started from (`--init-from`), if
+    /// any.
+    pub initialized_from: Option<PathBuf>,
     /// What stopped the run before its end (a signal or a STOP file), if anything; the
     /// checkpoint it wrote continues it.
     pub stopped_by: Option<String>,
