@@ -30,9 +30,11 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False, flags=()):
         elif failed.exists():
             return None
     cmd = ["mpirun", "--oversubscribe", "-n", str(ranks), binary, "run", str(case), "--out", str(out)]
-    cmd += set_args(sets) + list(flags)
+    flags = list(flags)
     if not force and any(out.glob("checkpoint_*.h5")):
-        cmd += ["--restart", "latest"]
+        # The run continues as it began: an `--init-from` start is in its checkpoints already.
+        flags = without_init_from(flags) + ["--restart", "latest"]
+    cmd += set_args(sets) + flags
     print(" ".join(cmd), flush=True)
     failed.unlink(missing_ok=True)
     summary.unlink(missing_ok=True)
@@ -50,6 +52,25 @@ def run_case(case, out, sets=(), ranks=2, binary=BIN, force=False, flags=()):
         print("  failed:", failed.read_text(), flush=True)
         return None
     return json.loads(summary.read_text())
+
+
+def without_init_from(flags):
+    """`flags` without `--init-from SNAPSHOT`, which a restart excludes."""
+    out, skip = [], False
+    for f in flags:
+        if skip:
+            skip = False
+        elif f == "--init-from":
+            skip = True
+        else:
+            out.append(f)
+    return out
+
+
+def last_snapshot_path(out):
+    """The newest snapshot of the run in `out` (not a guard's final one), or None."""
+    snaps = sorted(p for p in pathlib.Path(out).glob("snap_*.h5") if "_guard" not in p.name)
+    return snaps[-1] if snaps else None
 
 
 def mpi_percent(s):

@@ -3,7 +3,7 @@
 kernels and options, each run to steady state, with errors against de Vahl Davis (1983).
 
     python3 scripts/study.py [--quick] [--ranks 2] [--out docs/study] [--runs out/study]
-                             [--only RA ...] [--force] [--existing] [--bin PATH]
+                             [--only RA ...] [--force] [--existing] [--bin PATH] [--chain]
 
 Every run is `thermosph run cases/cavity_raRA_boussinesq.toml --set ...` under mpirun into
 --runs. What the study needs of a run (its summary.json and centre-line profiles from its final
@@ -17,12 +17,17 @@ Writes into --out, from the records (nothing typed in):
   profiles_raRA.png            centre-line u, v, T and the hot-wall local Nu at the finest run
 --existing tabulates and plots only the runs already done (a study in progress).
 --quick runs the smallest sizes (Ra = 1e3, a few minutes on 2 cores) so the study is tested.
+--chain runs each (Ra, kernel, option) series from its coarsest size to its finest, each run
+started `--init-from` the previous one's final snapshot (records TAG_fromNX.json; the coarsest
+is the unchained run), and tabulates them as study_chain.*, with `from_nx` and `chain_wall_s`:
+the wall time of the chain up to that run, the coarser runs' included, which is what the
+answer at that size cost. Its plots are the same, named *_chain.png, against chain_wall_s.
 """
 import argparse, csv, json, math, pathlib, re
 
 import numpy as np
 
-from runs import BIN, ROOT, final_snapshot, run_case, write_table
+from runs import BIN, ROOT, final_snapshot, last_snapshot_path, run_case, write_table
 
 BENCH = {}
 with open(ROOT / "cases" / "reference" / "de_vahl_davis_1983.csv") as f:
@@ -69,19 +74,34 @@ def tag(ra, nx, kernel, option):
     return f"ra{ra:.0e}_nx{nx}_{kernel}_{option}".replace("+0", "")
 
 
-def run(ra, nx, kernel, option, a):
+def series(runs):
+    """The runs of the plan grouped by (Ra, kernel, option), in plan order: (Ra, kernel,
+    option, sizes coarse to fine)."""
+    groups = {}
+    for ra, nx, kernel, option in runs:
+        groups.setdefault((ra, kernel, option), []).append(nx)
+    return [(ra, k, o, sorted(nxs)) for (ra, k, o), nxs in groups.items()]
+
+
+def run(ra, nx, kernel, option, a, init=None, keep_snapshot=False):
     """The record of one run: {"summary": ..., "profiles": ...} or {"failed": message}; None
-    when there is none yet and --existing asks not to run."""
-    name = tag(ra, nx, kernel, option)
+    when there is none yet and --existing asks not to run. With `init` (nx, run folder), the
+    run starts `--init-from` that run's final snapshot. With `keep_snapshot` a run whose
+    record exists is made again if its folder lost its final snapshot (a chain starts the next
+    run from it)."""
+    name = tag(ra, nx, kernel, option) + (f"_from{init[0]}" if init else "")
     record = pathlib.Path(a.out) / "runs" / f"{name}.json"
+    out = pathlib.Path(a.runs) / name
     if record.exists() and not a.force:
-        return json.loads(record.read_text())
+        rec = json.loads(record.read_text())
+        if a.existing or not keep_snapshot or "failed" in rec or last_snapshot_path(out):
+            return rec
     if a.existing:
         return None
-    out = pathlib.Path(a.runs) / name
     case = ROOT / "cases" / f"cavity_ra{ra:.0e}_boussinesq.toml".replace("+0", "")
     sets = [f"resolution.nx={nx}", f"resolution.kernel=\"{kernel}\"", f"resolution.h_factor={KERNELS[kernel]}"] + OPTIONS[option]
-    s = run_case(case, out, sets, a.ranks, a.bin, a.force)
+    flags = ["--init-from", str(last_snapshot_path(init[1]))] if init else []
+    s = run_case(case, out, sets, a.ranks, a.bin, a.force, flags)
     if s is None:
         rec = {"failed": (out / "failed.txt").read_text().strip()}
     else:
@@ -149,42 +169,76 @@ def main():
     ap.add_argument("--force", action="store_true", help="rerun even where a summary exists")
     ap.add_argument("--bin", default=BIN, help="the thermosph binary")
     ap.add_argument("--existing", action="store_true", help="tabulate the runs already done, start none")
+    ap.add_argument("--chain", action="store_true", help="start each size from the next coarser one's final snapshot")
     a = ap.parse_args()
     rows, profs = [], {}
-    for ra, nx, kernel, option in plan(a.quick, a.only):
-        rec = run(ra, nx, kernel, option, a)
+    runs = plan(a.quick, a.only)
+    done = chained(runs, a) if a.chain else ((r, run(*r, a), {}) for r in runs)
+    for (ra, nx, kernel, option), rec, extra in done:
         if rec is None:
             continue
-        row = {"Ra": f"{ra:.0e}", "nx": nx, "kernel": kernel, "option": option}
-        if "failed" in rec:
-            # The solver's reason, without the path of the final snapshot it names first.
-            row["status"] = "failed: " + re.sub(r"^.*\.h5: ", "", rec["failed"]).replace(",", ";")
-            rows.append(row)
-            continue
-        s = rec["summary"]
-        e = errors(s)
-        row.update({"status": "steady" if s["steady"] else "end time", "ranks": s["ranks"],
-                    "particles": s["particles"], "steps": s["steps"],
-                    "wall_s": round(s["wall_seconds"], 1), "Nu": round(s["nu_hot"], 4),
-                    "Nu_err_%": round(e["Nu_err_%"], 3), "u_max": round(s["u_max"], 3), "u_err_%": round(e["u_err_%"], 3),
-                    "v_max": round(s["v_max"], 3), "v_err_%": round(e["v_err_%"], 3),
-                    "y_u_err_dx": round(e["y_u_err"] * nx, 2), "x_v_err_dx": round(e["x_v_err"] * nx, 2)})
-        rows.append(row)
-        profs[(ra, nx, kernel, option)] = {k: np.array(v) for k, v in rec["profiles"].items()}
+        rows.append(row_of(ra, nx, kernel, option, rec, extra))
+        if "failed" not in rec:
+            profs[(ra, nx, kernel, option)] = {k: np.array(v) for k, v in rec["profiles"].items()}
     if not rows:
         raise SystemExit("no runs to tabulate yet")
-    write_table(rows, a.out, "study", a.bin)
-    plots([r for r in rows if "Nu" in r], profs, pathlib.Path(a.out))
+    stem = "study_chain" if a.chain else "study"
+    write_table(rows, a.out, stem, a.bin)
+    plots([r for r in rows if "Nu" in r], profs, pathlib.Path(a.out), "_chain" if a.chain else "")
 
 
-def plots(rows, profs, outdir):
+def chained(runs, a):
+    """Each series of `runs` coarse to fine, each size started from the previous one's final
+    snapshot (a size after a failed or missing run starts from rest, and its chain anew):
+    ((Ra, nx, kernel, option), record, {"from_nx", "chain_wall_s"}) in turn."""
+    for ra, kernel, option, nxs in series(runs):
+        prev, wall = None, 0.0
+        for k, nx in enumerate(nxs):
+            rec = run(ra, nx, kernel, option, a, prev, keep_snapshot=k + 1 < len(nxs))
+            extra = {"from_nx": prev[0] if prev else ""}
+            ok = rec is not None and "failed" not in rec
+            if ok:
+                wall += rec["summary"]["wall_seconds"]
+                extra["chain_wall_s"] = round(wall, 1)
+            name = tag(ra, nx, kernel, option) + (f"_from{prev[0]}" if prev else "")
+            out = pathlib.Path(a.runs) / name
+            prev = (nx, out) if ok and last_snapshot_path(out) else None
+            if prev is None:
+                wall = 0.0
+            yield (ra, nx, kernel, option), rec, extra
+
+
+def row_of(ra, nx, kernel, option, rec, extra):
+    """The table's row of one run's record; a chain's `extra` columns: `from_nx` after the
+    option, `chain_wall_s` after `wall_s`."""
+    row = {"Ra": f"{ra:.0e}", "nx": nx, "kernel": kernel, "option": option, **{k: v for k, v in extra.items() if k == "from_nx"}}
+    if "failed" in rec:
+        # The solver's reason, without the path of the final snapshot it names first.
+        row["status"] = "failed: " + re.sub(r"^.*\.h5: ", "", rec["failed"]).replace(",", ";")
+        return row
+    s = rec["summary"]
+    e = errors(s)
+    row.update({"status": "steady" if s["steady"] else "end time", "ranks": s["ranks"],
+                "particles": s["particles"], "steps": s["steps"],
+                "wall_s": round(s["wall_seconds"], 1), **{k: v for k, v in extra.items() if k == "chain_wall_s"},
+                "Nu": round(s["nu_hot"], 4),
+                "Nu_err_%": round(e["Nu_err_%"], 3), "u_max": round(s["u_max"], 3), "u_err_%": round(e["u_err_%"], 3),
+                "v_max": round(s["v_max"], 3), "v_err_%": round(e["v_err_%"], 3),
+                "y_u_err_dx": round(e["y_u_err"] * nx, 2), "x_v_err_dx": round(e["x_v_err"] * nx, 2)})
+    return row
+
+
+def plots(rows, profs, outdir, suffix=""):
+    """The plots of `rows` into `outdir`, each name ending in `suffix`; with "_chain" wall time
+    is the chain's (chain_wall_s)."""
+    time_key = "chain_wall_s" if suffix == "_chain" else "wall_s"
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     ras = sorted({float(r["Ra"]) for r in rows})
     metrics = [("Nu_err_%", "Nu"), ("u_err_%", "u_max"), ("v_err_%", "v_max")]
     lines = sorted({(r["kernel"], r["option"]) for r in rows})
-    for name, xkey, xlabel in [("error_vs_time", "wall_s", "wall time (s)"), ("error_vs_resolution", "nx", "particle spacing dx/L")]:
+    for name, xkey, xlabel in [("error_vs_time", time_key, "wall time (s)"), ("error_vs_resolution", "nx", "particle spacing dx/L")]:
         fig, axes = plt.subplots(len(ras), 3, figsize=(13, 3.4 * len(ras)), squeeze=False)
         for i, ra in enumerate(ras):
             for k, (m, label) in enumerate(metrics):
@@ -193,7 +247,7 @@ def plots(rows, profs, outdir):
                     sel = sorted((r for r in rows if float(r["Ra"]) == ra and r["kernel"] == kernel and r["option"] == option), key=lambda r: r["nx"])
                     if not sel:
                         continue
-                    x = np.array([r[xkey] if xkey == "wall_s" else 1.0 / r["nx"] for r in sel], float)
+                    x = np.array([r[xkey] if xkey != "nx" else 1.0 / r["nx"] for r in sel], float)
                     y = np.array([max(abs(r[m]), 1e-4) for r in sel])
                     lab = f"{kernel}, {option}"
                     if xkey == "nx" and len(sel) >= 2:
@@ -206,7 +260,7 @@ def plots(rows, profs, outdir):
                 ax.grid(True, which="both", alpha=0.3)
                 ax.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(outdir / f"{name}.png", dpi=110)
+        fig.savefig(outdir / f"{name}{suffix}.png", dpi=110)
         plt.close(fig)
     for ra in ras:
         done = [k for k in profs if k[0] == ra and k[3] == "baseline" and k[2] == "wendland_c2"]
@@ -228,7 +282,7 @@ def plots(rows, profs, outdir):
             x.legend(fontsize=7)
         fig.suptitle(f"Ra = {ra:.0e}, {finest[1]} x {finest[1]}, {finest[2]}")
         fig.tight_layout()
-        fig.savefig(outdir / f"profiles_ra{ra:.0e}.png".replace("+0", ""), dpi=110)
+        fig.savefig(outdir / f"profiles_ra{ra:.0e}{suffix}.png".replace("+0", ""), dpi=110)
         plt.close(fig)
 
 
