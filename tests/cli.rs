@@ -1,7 +1,7 @@
 //! The binary: `check` on every shipped case and on malformed ones, and short runs on 1 and 2
 //! MPI ranks that must agree, with snapshots that read back as written.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 mod common;
@@ -606,6 +606,51 @@ fn the_accuracy_study_runs_in_quick_mode() {
             "{f} missing"
         );
     }
+    chained_quick_study(&study, &out, &runs, &planned);
+}
+
+/// `study.py --quick --chain` after the quick study: the same runs tabulated, each size of a
+/// series after its coarsest started from the previous one (`from_nx`), which runs anew, and
+/// `chain_wall_s` the wall time of the series up to it.
+fn chained_quick_study(
+    study: &dyn Fn(&[&str]) -> std::process::Output,
+    out: &Path,
+    runs: &Path,
+    planned: &[String],
+) {
+    let (o, r) = (out.to_str().unwrap(), runs.to_str().unwrap());
+    let args =
+        ["study.py", "--quick", "--chain", "--ranks", "2", "--bin", BIN, "--out", o, "--runs", r];
+    let o = study(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("study_chain.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|r| r.split(',').collect()).collect();
+    let mut made: Vec<String> = rows.iter().map(|r| r[..4].join(",")).collect();
+    made.sort();
+    assert_eq!(made, planned, "the chained study's rows are not its plan's runs");
+    let mut chained = 0;
+    for series in rows.chunk_by(|a, b| a[..1] == b[..1] && a[2..4] == b[2..4]) {
+        let mut wall = 0.0;
+        for (k, r) in series.iter().enumerate() {
+            let from = if k == 0 { "" } else { series[k - 1][1] };
+            assert_eq!(r[col("from_nx")], from, "{r:?}");
+            if r[col("status")].starts_with("failed") {
+                continue;
+            }
+            wall += r[col("wall_s")].parse::<f64>().unwrap();
+            let chain: f64 = r[col("chain_wall_s")].parse().unwrap();
+            assert!((chain - wall).abs() < 0.2, "{r:?}: chain wall {chain} s, the sum {wall} s");
+            chained += usize::from(k > 0);
+        }
+    }
+    assert_eq!(chained, 6, "two chained sizes in each of the three series");
+    let record = out.join("runs").join("ra1e3_nx24_wendland_c2_baseline_from16.json");
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(record).unwrap()).unwrap();
+    let from = rec["summary"]["initialized_from"].as_str().unwrap();
+    assert!(from.contains("ra1e3_nx16_wendland_c2_baseline_from12"), "{from}");
 }
 
 /// `check` answers at once for any size, with the particle count and the memory a run would
