@@ -46,11 +46,26 @@ pub trait Domain {
     fn halo_words(&self) -> u64;
     /// Owned-particle load: (largest count on a rank)/(mean count) - 1.
     fn imbalance(&self, n_owned: usize) -> f64;
+    /// Set the halo width (m) of the next exchanges: the kernel support at first, the support
+    /// plus the neighbour-list skin for lists kept across steps. Between exchanges the halo
+    /// copies stay where the exchange placed them (`refresh_halo` keeps them current) and no
+    /// particle migrates.
+    fn set_halo_width(&mut self, _width: f64) {}
+    /// The narrowest strip (m), the same on every rank: a halo, which comes from the
+    /// neighbouring strips only, is no wider.
+    fn narrowest_strip(&self) -> f64 {
+        f64::INFINITY
+    }
     /// Re-cut the strips for equal counts of the particles as they are now and move every owned
     /// particle to its new owner (the halo is dropped; the next exchange rebuilds it). Returns
     /// false, changing nothing, when the balanced strips would be narrower than the kernel
     /// support.
     fn rebalance(&mut self, p: &mut Particles) -> bool;
+}
+
+/// The narrowest of the inner strips between `cuts` (the outer ones are open).
+fn narrowest(cuts: &[f64]) -> f64 {
+    cuts.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min)
 }
 
 /// Where each rank's block starts in a buffer of blocks of `counts` words, in rank order.
@@ -184,8 +199,12 @@ pub struct MpiDomain {
     /// Strip of this rank: [lo, hi).
     lo: f64,
     hi: f64,
-    /// Halo width (m): the kernel support.
+    /// The kernel support (m): no strip may be narrower.
     width: f64,
+    /// Halo width (m): the kernel support, or more (`set_halo_width`).
+    halo: f64,
+    /// The narrowest strip (m).
+    narrowest: f64,
     /// Owned particles sent as halo to the left and right neighbours.
     send: [Vec<usize>; 2],
     /// Where the halo received from left and right starts, and how many.
@@ -225,6 +244,8 @@ impl MpiDomain {
             lo,
             hi,
             width,
+            halo: width,
+            narrowest: narrowest(cuts),
             send: [Vec::new(), Vec::new()],
             recv: [(0, 0); 2],
             halo_words: 0,
@@ -385,10 +406,10 @@ impl Domain for MpiDomain {
         }
         for i in 0..p.n_owned {
             let x = p.pos[i].x;
-            if x < self.lo + self.width && self.rank > 0 {
+            if x < self.lo + self.halo && self.rank > 0 {
                 self.send[0].push(i);
             }
-            if x >= self.hi - self.width && self.rank + 1 < self.size {
+            if x >= self.hi - self.halo && self.rank + 1 < self.size {
                 self.send[1].push(i);
             }
         }
@@ -421,6 +442,12 @@ impl Domain for MpiDomain {
         }
     }
 
+    fn set_halo_width(&mut self, width: f64) {
+        self.halo = width;
+    }
+    fn narrowest_strip(&self) -> f64 {
+        self.narrowest
+    }
     fn max_all(&self, xs: &mut [f64]) {
         let mine = xs.to_vec();
         self.in_mpi(|| self.ranks.comm.all_reduce_into(&mine[..], xs, SystemOperation::max()));
@@ -498,6 +525,7 @@ impl Domain for MpiDomain {
         p.n_owned = p.len();
         self.lo = if self.rank == 0 { f64::NEG_INFINITY } else { cuts[self.rank - 1] };
         self.hi = if self.rank + 1 == self.size { f64::INFINITY } else { cuts[self.rank] };
+        self.narrowest = narrowest(&cuts);
         true
     }
 }

@@ -384,6 +384,7 @@ impl<'a> Run<'a> {
             run_queue_fraction: looped.run_queue_fraction,
             max_load_imbalance: solver.max_imbalance,
             rebalances: solver.rebalances,
+            neighbour_rebuilds: solver.neighbour_rebuilds,
             energy_budget: solver.energy_budget(),
             history: solver.windows.clone(),
             restarted_from: self.restarted_from.clone(),

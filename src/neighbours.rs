@@ -37,6 +37,47 @@ pub struct Neighbours {
     /// Coordinates in `sorted` order, one array per dimension, so a stencil row's candidates
     /// are contiguous in memory and load as whole vectors.
     sorted_coords: [Vec<f64>; DIM],
+    /// With a skin: each particle's candidates, kept across steps (`Candidates`).
+    candidates: Candidates,
+    /// Scratch: the row of each particle in the global order (`refine`).
+    rank: Vec<u32>,
+}
+
+/// The candidate partners of every particle within the support plus the skin at the last
+/// build, in compressed-row form by particle index: all of an owned particle's (itself
+/// excluded), a halo particle's owned ones only. Each step sorts each list by the current
+/// global order (a list is nearly in order from the step before) and keeps of it the
+/// partners inside the support (`Neighbours::refine`).
+#[derive(Debug, Clone, Default)]
+struct Candidates {
+    start: Vec<u32>,
+    list: Vec<u32>,
+    /// Whether the lists are in build order, not yet sorted by the global order.
+    fresh: bool,
+}
+
+impl Candidates {
+    /// Where particle `i`'s candidates lie.
+    #[inline(always)]
+    fn span(&self, i: usize) -> std::ops::Range<usize> {
+        self.start[i] as usize..self.start[i + 1] as usize
+    }
+}
+
+/// What a search reads of the particles a rank holds: positions, global ids and kinds of the
+/// owned particles (the first `n_owned`) and of the halo, and the origin of the global grid.
+#[derive(Debug, Clone, Copy)]
+pub struct Held<'a> {
+    /// Positions (m).
+    pub pos: &'a [Vector],
+    /// Global ids.
+    pub gid: &'a [u64],
+    /// Kinds.
+    pub kind: &'a [Kind],
+    /// Owned particles: the first `n_owned`.
+    pub n_owned: usize,
+    /// Origin of the global cell grid.
+    pub origin: Vector,
 }
 
 /// Rows of pair entries in compressed-row form, with the kernel value W(r_ij) and
@@ -187,7 +228,7 @@ impl Neighbours {
         origin: Vector,
     ) -> Self {
         let mut nb = Self::default();
-        nb.rebuild(kernel, pos, gid, kind, n_owned, origin);
+        nb.rebuild_with_skin(kernel, &Held { pos, gid, kind, n_owned, origin }, 0.0);
         nb
     }
 
@@ -212,19 +253,23 @@ impl Neighbours {
         n_owned: usize,
         origin: Vector,
     ) {
+        self.rebuild_with_skin(kernel, &Held { pos, gid, kind, n_owned, origin }, 0.0);
+    }
+
+    /// `rebuild` with a skin (m): with a positive one the candidates within the support plus
+    /// `skin` are kept (`refine` then gives each later step's lists from them, while no
+    /// particle has moved half the skin), and the pairs are those `refine` keeps of them,
+    /// bitwise those of a search at the support. Compiled for `simd::isa()`.
+    pub fn rebuild_with_skin<K: Kernel>(&mut self, kernel: &K, at: &Held, skin: f64) {
         // SAFETY: `isa()` takes only a set the CPU has.
         #[cfg(target_arch = "x86_64")]
         match simd::isa() {
-            simd::Isa::Avx512 => {
-                return unsafe { self.rebuild_avx512(kernel, pos, gid, kind, n_owned, origin) }
-            }
-            simd::Isa::Avx2 => {
-                return unsafe { self.rebuild_avx2(kernel, pos, gid, kind, n_owned, origin) }
-            }
+            simd::Isa::Avx512 => return unsafe { self.rebuild_avx512(kernel, at, skin) },
+            simd::Isa::Avx2 => return unsafe { self.rebuild_avx2(kernel, at, skin) },
             simd::Isa::Scalar => {}
         }
         // SAFETY: the scalar filter runs anywhere.
-        unsafe { self.rebuild_with::<K, simd::Scalar>(kernel, pos, gid, kind, n_owned, origin) }
+        unsafe { self.rebuild_with::<K, simd::Scalar>(kernel, at, skin) }
     }
 
     /// `rebuild_with` compiled for AVX-512: its candidate filter, and wider vectors in the
@@ -235,16 +280,8 @@ impl Neighbours {
     /// The CPU must have AVX-512 F and VL and POPCNT.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512vl,popcnt")]
-    unsafe fn rebuild_avx512<K: Kernel>(
-        &mut self,
-        kernel: &K,
-        pos: &[Vector],
-        gid: &[u64],
-        kind: &[Kind],
-        n_owned: usize,
-        origin: Vector,
-    ) {
-        self.rebuild_with::<K, simd::Avx512>(kernel, pos, gid, kind, n_owned, origin)
+    unsafe fn rebuild_avx512<K: Kernel>(&mut self, kernel: &K, at: &Held, skin: f64) {
+        self.rebuild_with::<K, simd::Avx512>(kernel, at, skin)
     }
 
     /// `rebuild_with` compiled for AVX2, as `rebuild_avx512`.
@@ -253,38 +290,43 @@ impl Neighbours {
     /// The CPU must have AVX2 and POPCNT.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,popcnt")]
-    unsafe fn rebuild_avx2<K: Kernel>(
-        &mut self,
-        kernel: &K,
-        pos: &[Vector],
-        gid: &[u64],
-        kind: &[Kind],
-        n_owned: usize,
-        origin: Vector,
-    ) {
-        self.rebuild_with::<K, simd::Avx2>(kernel, pos, gid, kind, n_owned, origin)
+    unsafe fn rebuild_avx2<K: Kernel>(&mut self, kernel: &K, at: &Held, skin: f64) {
+        self.rebuild_with::<K, simd::Avx2>(kernel, at, skin)
     }
 
-    /// The search itself, with `F`'s candidate filter.
+    /// The build with `F`'s candidate filter: without a skin the search at the support gives
+    /// the lists; with one, the search at the support plus the skin gives the candidates,
+    /// and `refine` the lists.
     ///
     /// # Safety
     /// The CPU must have `F`'s instruction set.
     #[inline(always)]
-    unsafe fn rebuild_with<K: Kernel, F: Filter>(
-        &mut self,
-        kernel: &K,
-        pos: &[Vector],
-        gid: &[u64],
-        kind: &[Kind],
-        n_owned: usize,
-        origin: Vector,
-    ) {
-        let radius = kernel.support();
+    unsafe fn rebuild_with<K: Kernel, F: Filter>(&mut self, kernel: &K, at: &Held, skin: f64) {
+        self.w_self = kernel.w_and_f(0.0).0;
+        self.candidates = Candidates::default();
+        if skin == 0.0 {
+            self.search::<F>(at, true, kernel.support());
+            self.pairs.finish(kernel);
+            self.walls.finish(kernel);
+            return;
+        }
+        self.search::<F>(at, false, kernel.support() + skin);
+        self.gather_candidates(at.pos.len());
+        self.refine_with(kernel, at);
+    }
+
+    /// The cell-list search at `radius`: the pair rows, their entries' squared distances in
+    /// place of W, and with `walls` the owned wall particles' full rows.
+    ///
+    /// # Safety
+    /// The CPU must have `F`'s instruction set.
+    #[inline(always)]
+    unsafe fn search<F: Filter>(&mut self, at: &Held, walls: bool, radius: f64) {
+        let Held { pos, gid, kind, n_owned, origin } = *at;
         self.pairs.clear();
         self.walls.clear();
         self.wall_rows.clear();
         self.sorted.clear();
-        self.w_self = kernel.w_and_f(0.0).0;
         if pos.is_empty() {
             return;
         }
@@ -328,7 +370,7 @@ impl Neighbours {
                 }
                 if i >= n_owned {
                     len = self.pairs.keep_owned(row_start..len, n_owned);
-                } else if kind[i] != FLUID {
+                } else if walls && kind[i] != FLUID {
                     for r in stencil.iter().cloned() {
                         let coords: [&[f64]; DIM] =
                             std::array::from_fn(|d| &self.sorted_coords[d][r.clone()]);
@@ -340,8 +382,185 @@ impl Neighbours {
                 self.pairs.end_row(len);
             }
         }
+    }
+
+    /// Turn the rows of a search without walls into `candidates`: each pair (i, j) of a row
+    /// goes to the lists of both i and j, of the `n` particles.
+    fn gather_candidates(&mut self, n: usize) {
+        let c = &mut self.candidates;
+        c.start.clear();
+        c.start.resize(n + 1, 0);
+        for (row, &i) in self.sorted.iter().enumerate() {
+            c.start[i as usize + 1] += self.pairs.span(row).len() as u32;
+            for &j in &self.pairs.list[self.pairs.span(row)] {
+                c.start[j as usize + 1] += 1;
+            }
+        }
+        for k in 0..n {
+            c.start[k + 1] += c.start[k];
+        }
+        c.list.clear();
+        c.list.resize(c.start[n] as usize, 0);
+        self.fill.clear();
+        self.fill.extend(c.start[..n].iter().map(|&s| s as usize));
+        for (row, &i) in self.sorted.iter().enumerate() {
+            for &j in &self.pairs.list[self.pairs.span(row)] {
+                c.list[self.fill[i as usize]] = j;
+                c.list[self.fill[j as usize]] = i;
+                self.fill[i as usize] += 1;
+                self.fill[j as usize] += 1;
+            }
+        }
+        c.fresh = true;
+    }
+
+    /// Whether `refine` can give the lists: a build with a skin was made and not dropped.
+    pub fn has_candidates(&self) -> bool {
+        !self.candidates.start.is_empty() && self.is_built()
+    }
+
+    /// The lists at the current positions `at` (the same particles, in the same places, as at
+    /// the last build with a skin, none moved half the skin since) from the kept candidates:
+    /// the current global order, each candidate list sorted by it, and of each the partners
+    /// within the support, their squared distances computed as the search computes them, so
+    /// that the lists and kernel values are bitwise those of `rebuild` at these positions.
+    /// Compiled for `simd::isa()` (the kernel pass).
+    pub fn refine<K: Kernel>(&mut self, kernel: &K, at: &Held) {
+        // SAFETY: `isa()` takes only a set the CPU has.
+        #[cfg(target_arch = "x86_64")]
+        match simd::isa() {
+            simd::Isa::Avx512 => return unsafe { self.refine_avx512(kernel, at) },
+            simd::Isa::Avx2 => return unsafe { self.refine_avx2(kernel, at) },
+            simd::Isa::Scalar => {}
+        }
+        self.refine_with(kernel, at)
+    }
+
+    /// `refine_with` compiled for AVX-512 (the kernel pass's vectors; the same values).
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F and VL.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512vl")]
+    unsafe fn refine_avx512<K: Kernel>(&mut self, kernel: &K, at: &Held) {
+        self.refine_with(kernel, at)
+    }
+
+    /// `refine_with` compiled for AVX2, as `refine_avx512`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn refine_avx2<K: Kernel>(&mut self, kernel: &K, at: &Held) {
+        self.refine_with(kernel, at)
+    }
+
+    /// `refine`, in the instruction set of its caller.
+    #[inline(always)]
+    fn refine_with<K: Kernel>(&mut self, kernel: &K, at: &Held) {
+        let Held { pos, gid, n_owned, origin, .. } = *at;
+        assert_eq!(pos.len() + 1, self.candidates.start.len(), "the particles of the build");
+        self.pairs.clear();
+        self.walls.clear();
+        self.wall_rows.clear();
+        self.sorted.clear();
+        if pos.is_empty() {
+            return;
+        }
+        // The global order at the current positions, and each particle's row in it.
+        self.sort_by_cell(pos, gid, origin, kernel.support());
+        self.rank.resize(pos.len(), 0);
+        for (row, &i) in self.sorted.iter().enumerate() {
+            self.rank[i as usize] = row as u32;
+        }
+        self.sort_candidates();
+        // Every candidate pair is in two lists and in at most one row; each owned wall
+        // particle's row holds at most its candidates and itself.
+        let c = &self.candidates;
+        let most = c.list.len() / 2 + simd::SLACK;
+        if self.pairs.list.len() < most {
+            self.pairs.list.resize(most, 0);
+            self.pairs.w.resize(most, 0.0);
+        }
+        let wall_most: usize = (0..n_owned)
+            .filter(|&i| at.kind[i] != FLUID)
+            .map(|i| c.span(i).len() + 1)
+            .sum::<usize>()
+            + simd::SLACK;
+        if self.walls.list.len() < wall_most {
+            self.walls.list.resize(wall_most, 0);
+            self.walls.w.resize(wall_most, 0.0);
+        }
+        self.keep_within(at, kernel.support().powi(2));
         self.pairs.finish(kernel);
         self.walls.finish(kernel);
+    }
+
+    /// Sort each candidate list by `rank`: fully after a build, by insertion later, since
+    /// a particle changes cell rarely and a list is then nearly in order.
+    fn sort_candidates(&mut self) {
+        let (c, rank) = (&mut self.candidates, &self.rank);
+        for i in 0..c.start.len() - 1 {
+            let span = c.span(i);
+            let list = &mut c.list[span];
+            if c.fresh {
+                list.sort_unstable_by_key(|&j| rank[j as usize]);
+                continue;
+            }
+            for a in 1..list.len() {
+                let x = list[a];
+                let rx = rank[x as usize];
+                let mut b = a;
+                while b > 0 && rank[list[b - 1] as usize] > rx {
+                    list[b] = list[b - 1];
+                    b -= 1;
+                }
+                list[b] = x;
+            }
+        }
+        c.fresh = false;
+    }
+
+    /// The rows in the global order `sorted`: of each particle's sorted candidates those after
+    /// it within sqrt(`r2`), and for an owned wall particle all within it and itself, with
+    /// their squared distances in place of W (as the search leaves them).
+    #[inline(always)]
+    fn keep_within(&mut self, at: &Held, r2: f64) {
+        let Held { pos, kind, n_owned, .. } = *at;
+        let (mut len, mut wall_len) = (0, 0);
+        let d2 = |i: usize, j: usize| {
+            // As the search's filter: sum over the dimensions of (x_i - x_j)^2 from 0.
+            let mut s = 0.0;
+            for (a, b) in pos[i].iter().zip(pos[j].iter()) {
+                let e = a - b;
+                s += e * e;
+            }
+            s
+        };
+        for row in 0..self.sorted.len() {
+            let i = self.sorted[row] as usize;
+            let list = &self.candidates.list[self.candidates.span(i)];
+            let after = list.partition_point(|&j| (self.rank[j as usize] as usize) < row);
+            for &j in &list[after..] {
+                let s = d2(i, j as usize);
+                self.pairs.list[len] = j;
+                self.pairs.w[len] = s;
+                len += (s < r2) as usize;
+            }
+            if i < n_owned && kind[i] != FLUID {
+                let me = [i as u32];
+                for &j in list[..after].iter().chain(&me).chain(&list[after..]) {
+                    let s = d2(i, j as usize);
+                    self.walls.list[wall_len] = j;
+                    self.walls.w[wall_len] = s;
+                    wall_len += (s < r2) as usize;
+                }
+                self.walls.end_row(wall_len);
+                self.wall_rows.push(i as u32);
+            }
+            self.pairs.end_row(len);
+        }
     }
 
     /// The candidates of each stencil row of the cell at `ci` of `grid`, as ranges of
@@ -441,6 +660,7 @@ impl Neighbours {
         self.walls.start.clear();
         self.wall_rows.clear();
         self.sorted.clear();
+        self.candidates.start.clear();
         if !pos.is_empty() {
             self.sort_by_cell(pos, gid, origin, radius);
         }
@@ -606,6 +826,52 @@ mod tests {
         assert_eq!(nb.order(), (0..n as u32).collect::<Vec<_>>());
         let fresh = Neighbours::build(&k, &pos, &gid, &kind, n, origin);
         assert!((0..n).all(|row| nb.partners(row) == fresh.partners(row)));
+    }
+
+    /// A row's particle and its entries' partners and W and F bits, by global id.
+    type RowBits = (u64, Vec<(u64, u64, u64)>);
+
+    /// Every row's partners, W and F bits, and every owned wall particle's row, by global id.
+    fn bits(nb: &Neighbours, gid: &[u64]) -> Vec<RowBits> {
+        let entries = |row: &mut dyn Iterator<Item = Pair>| -> Vec<(u64, u64, u64)> {
+            row.map(|p| (gid[p.j], p.w.to_bits(), p.f.to_bits())).collect()
+        };
+        let rows = nb.order().iter().enumerate();
+        let mut out: Vec<_> =
+            rows.map(|(row, &i)| (gid[i as usize], entries(&mut nb.row(row)))).collect();
+        out.extend(nb.wall_rows().map(|(i, mut e)| (u64::MAX - gid[i], entries(&mut e))));
+        out
+    }
+
+    /// Lists kept with a skin and refined at moved positions are bitwise those of a search
+    /// there, also where particles changed cell (which changes the global order).
+    #[test]
+    fn refined_lists_are_those_of_a_search() {
+        let (mut pos, gid, kind) = lattice();
+        let k = WendlandC2::new(0.13);
+        let (n_owned, origin, skin) = (700, Vector::new(-1.0, -1.0), 0.04);
+        let mut nb = Neighbours::default();
+        let at = Held { pos: &pos, gid: &gid, kind: &kind, n_owned, origin };
+        nb.rebuild_with_skin(&k, &at, skin);
+        let fresh = Neighbours::build(&k, &pos, &gid, &kind, n_owned, origin);
+        assert_eq!(bits(&nb, &gid), bits(&fresh, &gid));
+        let cells = |pos: &[Vector]| -> Vec<[i64; DIM]> {
+            pos.iter().map(|x| cell_of(x, &origin, k.support())).collect()
+        };
+        let before = cells(&pos);
+        for step in 1..=4 {
+            for (i, x) in pos.iter_mut().enumerate() {
+                let a = ((i as u64 * 7919) % 1000) as f64 / 1000.0;
+                let move_by = 0.0049 * Vector::new((6.3 * a).cos(), (6.3 * a).sin());
+                *x += move_by;
+            }
+            let at = Held { pos: &pos, gid: &gid, kind: &kind, n_owned, origin };
+            nb.refine(&k, &at);
+            let fresh = Neighbours::build(&k, &pos, &gid, &kind, n_owned, origin);
+            assert_eq!(bits(&nb, &gid), bits(&fresh, &gid), "step {step}");
+        }
+        let changed = cells(&pos).iter().zip(&before).filter(|(a, b)| a != b).count();
+        assert!(changed > 10, "{changed} particles changed cell");
     }
 
     #[test]

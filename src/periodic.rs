@@ -14,16 +14,18 @@ pub struct PeriodicY<D: Domain> {
     pub inner: D,
     /// Period (the box height, m), or `None` when y is not periodic.
     period: Option<f64>,
-    /// Image band width (m): the kernel support.
+    /// Image band width (m): the kernel support, or the halo's (`set_halo_width`).
     width: f64,
     /// Source index of each image; images occupy the last `src.len()` slots.
     src: Vec<usize>,
+    /// The shift along y of each image.
+    shifts: Vec<f64>,
 }
 
 impl<D: Domain> PeriodicY<D> {
     /// Wrap `inner`; images within `width` of the ends when `period` is given.
     pub fn new(inner: D, period: Option<f64>, width: f64) -> Self {
-        Self { inner, period, width, src: Vec::new() }
+        Self { inner, period, width, src: Vec::new(), shifts: Vec::new() }
     }
 
     /// Map a position back into [0, period).
@@ -36,23 +38,31 @@ impl<D: Domain> PeriodicY<D> {
     /// Images of the held particles near the ends, with the `fields` the halo carries.
     fn add_images(&mut self, p: &mut Particles, fields: &[Field]) {
         self.src.clear();
+        self.shifts.clear();
         let Some(h) = self.period else { return };
-        let y_offset = p.width(&[Field::Gid, Field::Kind]) + 1;
-        let mut shifts = Vec::new();
         for i in 0..p.len() {
             let y = p.pos[i].y;
             for shift in [h, -h] {
                 if (shift > 0.0 && y < self.width) || (shift < 0.0 && y >= h - self.width) {
                     self.src.push(i);
-                    shifts.push(shift);
+                    self.shifts.push(shift);
                 }
             }
         }
+        let buf = self.image_records(p, fields);
+        p.push_packed(&buf, fields);
+    }
+
+    /// The images' records of `fields` from their sources, positions shifted.
+    fn image_records(&self, p: &Particles, fields: &[Field]) -> Vec<f64> {
         let mut buf = p.records(&self.src, fields);
-        for (record, shift) in buf.chunks_exact_mut(p.width(fields)).zip(shifts) {
+        // Where y lies in a record: after the fields before the position, and x.
+        let Some(at) = fields.iter().position(|f| *f == Field::Position) else { return buf };
+        let y_offset = p.width(&fields[..at]) + 1;
+        for (record, shift) in buf.chunks_exact_mut(p.width(fields)).zip(&self.shifts) {
             record[y_offset] += shift;
         }
-        p.push_packed(&buf, fields);
+        buf
     }
 }
 
@@ -74,7 +84,14 @@ impl<D: Domain> Domain for PeriodicY<D> {
             return;
         }
         let first = p.len() - self.src.len();
-        p.set_packed(first, fields, &p.records(&self.src, fields));
+        p.set_packed(first, fields, &self.image_records(p, fields));
+    }
+    fn set_halo_width(&mut self, width: f64) {
+        self.width = width;
+        self.inner.set_halo_width(width);
+    }
+    fn narrowest_strip(&self) -> f64 {
+        self.inner.narrowest_strip()
     }
     fn max_all(&self, xs: &mut [f64]) {
         self.inner.max_all(xs)
@@ -96,6 +113,7 @@ impl<D: Domain> Domain for PeriodicY<D> {
     }
     fn rebalance(&mut self, p: &mut Particles) -> bool {
         self.src.clear();
+        self.shifts.clear();
         self.inner.rebalance(p)
     }
 }

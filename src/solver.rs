@@ -6,7 +6,7 @@ use crate::domain::Domain;
 use crate::exact_sum::ExactSum;
 use crate::guards::{self, GuardStop};
 use crate::math::{Vector, DIM};
-use crate::neighbours::Neighbours;
+use crate::neighbours::{Held, Neighbours};
 use crate::params::Params;
 use crate::particles::{Particles, FLUID};
 use crate::periodic::PeriodicY;
@@ -109,6 +109,24 @@ pub struct Solver<D: Domain> {
     pub max_imbalance: f64,
     /// Times the strips were re-cut in this run segment.
     pub rebalances: u64,
+    /// Builds of the neighbour lists (with the halo and migration) in this run segment.
+    pub neighbour_rebuilds: u64,
+    /// The lists kept across steps (`Skin`).
+    skin: Skin,
+}
+
+/// Neighbour lists kept across steps: the skin of the last build and what tells when to build
+/// anew.
+#[derive(Debug, Clone, Default)]
+struct Skin {
+    /// The skin of the last build (m); 0 builds every step.
+    width: f64,
+    /// The owned particles' positions at the last build.
+    at_build: Vec<Vector>,
+    /// A particle moved half the skin since the last build, or the halo was dropped.
+    due: bool,
+    /// The step from which the next build puts the particles in cell order.
+    next_cell_order: u64,
 }
 
 /// Steps between re-sorting the owned particles into cell order (storage order only: results
@@ -191,6 +209,8 @@ impl<D: Domain> Solver<D> {
             t_integrate: Duration::ZERO,
             max_imbalance: 0.0,
             rebalances: 0,
+            neighbour_rebuilds: 0,
+            skin: Skin::default(),
         }
     }
 
@@ -223,6 +243,7 @@ impl<D: Domain> Solver<D> {
         (s.time, s.step, s.dt, s.v_max) = (state.time, state.step, state.dt, state.v_max);
         s.window_start = state.window_start;
         s.windows = state.windows.clone();
+        s.skin.next_cell_order = s.step.next_multiple_of(CELL_ORDER_STEPS);
         Ok(s)
     }
 
@@ -287,33 +308,16 @@ impl<D: Domain> Solver<D> {
     /// Exchange, neighbour search and every stage: accelerations and heating at the current
     /// positions. Without flow the particles never move: the first call builds the halo, the
     /// neighbour lists and the number density for good, and later calls only refresh the halo's
-    /// temperatures.
+    /// temperatures. With a skin the lists and the halo are built only when `must_rebuild`,
+    /// and otherwise kept (`keep_lists`).
     fn compute_rates(&mut self) -> anyhow::Result<()> {
         let fixed = !self.prm.flow && self.nb.is_built();
         if !fixed {
-            // Moving particles are put back in cell order every few steps, for the neighbour
-            // search and the pair loops (they move a fraction of a cell per step); the halo is
-            // dropped first, since the exchange places its copies.
-            if self.prm.flow && self.step.is_multiple_of(CELL_ORDER_STEPS) {
-                let t = Instant::now();
-                self.p.drop_halo();
-                let order = self.nb.cell_order(
-                    &self.p.pos,
-                    &self.p.gid,
-                    self.prm.origin(),
-                    self.prm.support,
-                );
-                self.p.permute(order);
-                self.t_neighbours += t.elapsed();
+            if self.must_rebuild() {
+                self.rebuild_lists()?;
+            } else {
+                self.keep_lists();
             }
-            let t = Instant::now();
-            self.domain.exchange(&mut self.p, &self.halo_fields)?;
-            self.t_exchange += t.elapsed();
-            let t = Instant::now();
-            let (p, origin) = (&self.p, self.prm.origin());
-            let nb = &mut self.nb;
-            crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.rebuild(&k, &p.pos, &p.gid, &p.kind, p.n_owned, origin));
-            self.t_neighbours += t.elapsed();
         }
         let n = self.p.n_owned;
         if let Some(a) = &mut self.p.acc {
@@ -326,6 +330,112 @@ impl<D: Domain> Solver<D> {
         self.t_exchange +=
             self.pipeline.run(&mut self.p, &self.nb, &mut self.domain, &mut self.report, fixed);
         Ok(())
+    }
+
+    /// Whether this step builds the lists and the halo anew: always without a skin, and with
+    /// one when there are no lists to keep (the first step, a restart, a write), a particle
+    /// moved half the skin or the halo was dropped (`Skin::due`), or the load check follows
+    /// this step (it counts the owned particles, which stay with their rank between builds,
+    /// as a migration every step leaves them).
+    fn must_rebuild(&self) -> bool {
+        let k = self.prm.rebalance_steps;
+        let load_check_next = self.prm.flow && k > 0 && (self.step + 1).is_multiple_of(k);
+        self.skin.width == 0.0 || self.skin.due || !self.nb.has_candidates() || load_check_next
+    }
+
+    /// The skin of a build (m): the case's where the particles move, no wider than the
+    /// narrowest strip leaves beside the support (a halo comes from the neighbouring strips
+    /// only), and none where they stay put.
+    fn skin_width(&self) -> f64 {
+        if !self.prm.flow {
+            return 0.0;
+        }
+        let room = self.domain.narrowest_strip() - self.prm.support;
+        self.prm.neighbour_skin.min(room).max(0.0)
+    }
+
+    /// Migration, the halo (of the support plus the skin) and the neighbour lists, built anew.
+    /// Moving particles are put back in cell order every few steps first, for the neighbour
+    /// search and the pair loops (they move a fraction of a cell per step); the halo is
+    /// dropped first, since the exchange places its copies.
+    fn rebuild_lists(&mut self) -> anyhow::Result<()> {
+        let skin = self.skin_width();
+        if self.prm.flow && self.step >= self.skin.next_cell_order {
+            let t = Instant::now();
+            self.p.drop_halo();
+            let order =
+                self.nb.cell_order(&self.p.pos, &self.p.gid, self.prm.origin(), self.prm.support);
+            self.p.permute(order);
+            self.skin.next_cell_order = (self.step + 1).next_multiple_of(CELL_ORDER_STEPS);
+            self.t_neighbours += t.elapsed();
+        }
+        let t = Instant::now();
+        self.domain.set_halo_width(self.prm.support + skin);
+        self.domain.exchange(&mut self.p, &self.halo_fields)?;
+        self.t_exchange += t.elapsed();
+        let t = Instant::now();
+        let p = &self.p;
+        let at = Held {
+            pos: &p.pos,
+            gid: &p.gid,
+            kind: &p.kind,
+            n_owned: p.n_owned,
+            origin: self.prm.origin(),
+        };
+        let nb = &mut self.nb;
+        crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.rebuild_with_skin(&k, &at, skin));
+        self.skin.width = skin;
+        self.skin.due = false;
+        if skin > 0.0 {
+            self.skin.at_build.clear();
+            self.skin.at_build.extend_from_slice(&self.p.pos[..self.p.n_owned]);
+        }
+        self.neighbour_rebuilds += 1;
+        self.t_neighbours += t.elapsed();
+        Ok(())
+    }
+
+    /// The lists of the last build kept: the halo copies' positions and the fields a build's
+    /// halo carries refreshed in place, and the pairs within the support taken from the
+    /// candidates at the current positions.
+    fn keep_lists(&mut self) {
+        use crate::particles::Field;
+        let t = Instant::now();
+        let fields: Vec<Field> = self
+            .halo_fields
+            .iter()
+            .copied()
+            .filter(|f| !matches!(f, Field::Gid | Field::Kind))
+            .collect();
+        self.domain.refresh_halo(&mut self.p, &fields);
+        self.t_exchange += t.elapsed();
+        let t = Instant::now();
+        let p = &self.p;
+        let at = Held {
+            pos: &p.pos,
+            gid: &p.gid,
+            kind: &p.kind,
+            n_owned: p.n_owned,
+            origin: self.prm.origin(),
+        };
+        let nb = &mut self.nb;
+        crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.refine(&k, &at));
+        self.t_neighbours += t.elapsed();
+    }
+
+    /// The largest distance an owned particle of this rank has moved since the last build with
+    /// a skin (a wrap across a periodic end counts as the jump it is); 0 without a skin.
+    fn moved_since_build(&self) -> f64 {
+        if self.skin.width == 0.0 {
+            return 0.0;
+        }
+        let now = &self.p.pos[..self.skin.at_build.len()];
+        let most = now
+            .iter()
+            .zip(&self.skin.at_build)
+            .map(|(x, x0)| (x - x0).norm_squared())
+            .fold(0.0, f64::max);
+        most.sqrt()
     }
 
     /// Free the neighbour lists while a snapshot or checkpoint is written, where the particles
@@ -400,8 +510,15 @@ impl<D: Domain> Solver<D> {
                     self.domain.wrap(&mut p.pos[i]);
                 }
             }
-            // Before the exchange, which needs every particle inside the domain.
-            self.guard(self.step, guards::escaped(&self.p, &self.prm))?;
+            // Before the exchange, which needs every particle inside the domain; the largest
+            // move since the last build rides in the same reduction. A build is due when it
+            // reaches half the skin (less a relative 1e-6 for rounding), so that every pair
+            // within the support was within the support plus the skin at the build.
+            let moved =
+                self.guard_with(guards::escaped(&self.p, &self.prm), self.moved_since_build())?;
+            if moved >= 0.5 * self.skin.width * (1.0 - 1e-6) {
+                self.skin.due = true;
+            }
         }
         self.t_integrate += t.elapsed();
         let heat_before: Vec<f64> = self.report.wall_heat.iter().map(|s| s.value()).collect();
@@ -410,8 +527,12 @@ impl<D: Domain> Solver<D> {
             let t = Instant::now();
             let imbalance = self.domain.imbalance(self.p.n_owned);
             self.max_imbalance = self.max_imbalance.max(imbalance);
-            if imbalance > REBALANCE_ABOVE && self.domain.rebalance(&mut self.p) {
-                self.rebalances += 1;
+            if imbalance > REBALANCE_ABOVE {
+                // A re-cut drops the halo, whether it moves the strips or not.
+                self.skin.due = true;
+                if self.domain.rebalance(&mut self.p) {
+                    self.rebalances += 1;
+                }
             }
             self.t_exchange += t.elapsed();
         }
@@ -447,15 +568,16 @@ impl<D: Domain> Solver<D> {
         Ok(stop)
     }
 
-    /// Agree over all ranks whether a guard tripped on any after `step` steps: then every rank
-    /// stops with a `GuardStop`, carrying `cause` where it tripped.
-    fn guard(&self, step: u64, cause: Option<String>) -> anyhow::Result<()> {
-        let mut anywhere = [tripped(&cause)];
+    /// Agree over all ranks whether a guard tripped on any after `self.step` steps: then every
+    /// rank stops with a `GuardStop`, carrying `cause` where it tripped. The global maximum of
+    /// `x` rides in the same reduction, and is returned.
+    fn guard_with(&self, cause: Option<String>, x: f64) -> anyhow::Result<f64> {
+        let mut anywhere = [tripped(&cause), x];
         self.domain.max_all(&mut anywhere);
         if anywhere[0] > 0.0 {
-            return Err(GuardStop { step, cause }.into());
+            return Err(GuardStop { step: self.step, cause }.into());
         }
-        Ok(())
+        Ok(anywhere[1])
     }
 
     fn accumulate(&mut self, dt: f64) {

@@ -87,6 +87,10 @@ pub struct Summary {
     pub max_load_imbalance: f64,
     /// Times the strips were re-cut.
     pub rebalances: u64,
+    /// Builds of the neighbour lists, with the halo and the migration between ranks (every
+    /// step without a skin; with one, when a particle moved half of it, and at the first step,
+    /// a restart, a write, a load check and a re-cut).
+    pub neighbour_rebuilds: u64,
     /// With heat: heat through the walls against the fluid's energy gain since step 0 (carried
     /// across restarts).
     pub energy_budget: Option<crate::solver::EnergyBudget>,

@@ -46,6 +46,9 @@ pub struct Params {
     pub kernel: KernelKind,
     /// Wall layers.
     pub wall_layers: usize,
+    /// Neighbour-list skin (m): candidates within `support + skin` are kept across steps
+    /// (`resolution.neighbour_skin` dx; 0 searches every step).
+    pub neighbour_skin: f64,
     /// Wall groups, in kind order (kind = 1 + index).
     pub walls: Vec<WallGroup>,
     /// Reference density (kg/m^3).
@@ -414,6 +417,7 @@ fn assemble(case: &Case, parts: Parts) -> Params {
         support: r.support,
         kernel: r.kernel,
         wall_layers: r.wall_layers,
+        neighbour_skin: r.skin,
         walls,
         rho0: f.rho0,
         mass: f.rho0 / r.n0,

@@ -25,6 +25,8 @@ pub(super) struct Resolution {
     pub kernel: KernelKind,
     /// Wall layers.
     pub wall_layers: usize,
+    /// Neighbour-list skin (m).
+    pub skin: f64,
     /// Number density of the full lattice (1/m^d).
     pub n0: f64,
     /// Scale of the Laplacian sums (see `lattice_moments`).
@@ -47,6 +49,7 @@ pub(super) fn derive(case: &Case, chk: &Validator) -> Result<Resolution, CaseErr
     let ny = rows(r, height, dx, chk)?;
     let (h, support) = smoothing(r, width, height, dx, chk)?;
     let wall_layers = wall_layers(r, support, dx, chk)?;
+    let skin = neighbour_skin(r, chk)? * dx;
     let (n0, laplacian_scale) = crate::with_kernel!(r.kernel, h, k => lattice_moments(&k, dx));
     Ok(Resolution {
         width,
@@ -58,6 +61,7 @@ pub(super) fn derive(case: &Case, chk: &Validator) -> Result<Resolution, CaseErr
         support,
         kernel: r.kernel,
         wall_layers,
+        skin,
         n0,
         laplacian_scale,
     })
@@ -129,6 +133,19 @@ fn wall_layers(r: &Given, support: f64, dx: f64, chk: &Validator) -> Result<usiz
         ));
     }
     Ok(wall_layers)
+}
+
+/// The neighbour-list skin over the spacing, resolution.neighbour_skin, in [0, 1].
+fn neighbour_skin(r: &Given, chk: &Validator) -> Result<f64, CaseError> {
+    let skin = r.neighbour_skin;
+    if !(0.0..=1.0).contains(&skin) {
+        return Err(chk.err(
+            "resolution.neighbour_skin",
+            skin.to_string(),
+            "must lie in [0, 1] (skin/dx)".into(),
+        ));
+    }
+    Ok(skin)
 }
 
 /// On an infinite square lattice of spacing dx: the number density n0 = sum_j W (self
