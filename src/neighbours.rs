@@ -54,6 +54,14 @@ struct Candidates {
     list: Vec<u32>,
     /// Whether the lists are in build order, not yet sorted by the global order.
     fresh: bool,
+    /// The cell of each particle at the last sort.
+    cells: Vec<[i64; DIM]>,
+    /// Where each particle's sorted list passes it in the global order: its candidates from
+    /// there on come after it. It changes only with the order of the list, so only when the
+    /// list is sorted again.
+    after: Vec<u32>,
+    /// Scratch: the lists to sort.
+    dirty: Vec<u32>,
 }
 
 impl Candidates {
@@ -474,7 +482,7 @@ impl Neighbours {
         for (row, &i) in self.sorted.iter().enumerate() {
             self.rank[i as usize] = row as u32;
         }
-        self.sort_candidates();
+        self.sort_candidates(pos, origin, kernel.support());
         // Every candidate pair is in two lists and in at most one row; each owned wall
         // particle's row holds at most its candidates and itself.
         let c = &self.candidates;
@@ -497,17 +505,41 @@ impl Neighbours {
         self.walls.finish(kernel);
     }
 
-    /// Sort each candidate list by `rank`: fully after a build, by insertion later, since
-    /// a particle changes cell rarely and a list is then nearly in order.
-    fn sort_candidates(&mut self) {
-        let (c, rank) = (&mut self.candidates, &self.rank);
-        for i in 0..c.start.len() - 1 {
-            let span = c.span(i);
-            let list = &mut c.list[span];
-            if c.fresh {
+    /// Sort the candidate lists by `rank`: each fully after a build; later only the lists a
+    /// particle that changed cell since the last sort is in (its own and its candidates', the
+    /// lists being symmetric), by insertion, since such a list is nearly in order. The order
+    /// of two particles that kept their cells is the same (by cell, then global id).
+    fn sort_candidates(&mut self, pos: &[Vector], origin: Vector, radius: f64) {
+        let c = &mut self.candidates;
+        let cell = |x: &Vector| cell_of(x, &origin, radius);
+        let rank = &self.rank;
+        if c.fresh {
+            c.cells.clear();
+            c.cells.extend(pos.iter().map(cell));
+            c.after.clear();
+            for i in 0..pos.len() {
+                let span = c.span(i);
+                let list = &mut c.list[span];
                 list.sort_unstable_by_key(|&j| rank[j as usize]);
-                continue;
+                c.after.push(list.partition_point(|&j| rank[j as usize] < rank[i]) as u32);
             }
+            c.fresh = false;
+            return;
+        }
+        c.dirty.clear();
+        for (i, x) in pos.iter().enumerate() {
+            let now = cell(x);
+            if now != c.cells[i] {
+                c.cells[i] = now;
+                c.dirty.push(i as u32);
+                c.dirty.extend_from_slice(&c.list[c.span(i)]);
+            }
+        }
+        c.dirty.sort_unstable();
+        c.dirty.dedup();
+        for k in 0..c.dirty.len() {
+            let span = c.span(c.dirty[k] as usize);
+            let list = &mut c.list[span];
             for a in 1..list.len() {
                 let x = list[a];
                 let rx = rank[x as usize];
@@ -518,8 +550,9 @@ impl Neighbours {
                 }
                 list[b] = x;
             }
+            let i = c.dirty[k] as usize;
+            c.after[i] = list.partition_point(|&j| rank[j as usize] < rank[i]) as u32;
         }
-        c.fresh = false;
     }
 
     /// The rows in the global order `sorted`: of each particle's sorted candidates those after
@@ -528,38 +561,53 @@ impl Neighbours {
     #[inline(always)]
     fn keep_within(&mut self, at: &Held, r2: f64) {
         let Held { pos, kind, n_owned, .. } = *at;
+        let Neighbours { pairs, walls, wall_rows, sorted, candidates, .. } = self;
+        let (cands, starts, after) =
+            (&candidates.list[..], &candidates.start[..], &candidates.after[..]);
+        let Rows { start: pair_start, list: pair_list, w: pair_d2, .. } = pairs;
+        let (pair_list, pair_d2) = (&mut pair_list[..], &mut pair_d2[..]);
+        // Each candidate pair is in two lists and after its first particle in one of them.
+        assert!(pair_list.len().min(pair_d2.len()) >= cands.len() / 2, "room for every pair");
         let (mut len, mut wall_len) = (0, 0);
-        let d2 = |i: usize, j: usize| {
+        let d2 = |xi: &Vector, j: usize| {
+            // SAFETY: every candidate is a particle of the build (`gather_candidates`), which
+            // held as many as `pos` (asserted in `refine_with`).
+            let xj = unsafe { pos.get_unchecked(j) };
             // As the search's filter: sum over the dimensions of (x_i - x_j)^2 from 0.
             let mut s = 0.0;
-            for (a, b) in pos[i].iter().zip(pos[j].iter()) {
+            for (a, b) in xi.iter().zip(xj.iter()) {
                 let e = a - b;
                 s += e * e;
             }
             s
         };
-        for row in 0..self.sorted.len() {
-            let i = self.sorted[row] as usize;
-            let list = &self.candidates.list[self.candidates.span(i)];
-            let after = list.partition_point(|&j| (self.rank[j as usize] as usize) < row);
-            for &j in &list[after..] {
-                let s = d2(i, j as usize);
-                self.pairs.list[len] = j;
-                self.pairs.w[len] = s;
+        for &i in sorted.iter() {
+            let i = i as usize;
+            let xi = pos[i];
+            let list = &cands[starts[i] as usize..starts[i + 1] as usize];
+            let (before, later) = list.split_at(after[i] as usize);
+            for &j in later {
+                let s = d2(&xi, j as usize);
+                // SAFETY: `len` counts the pairs kept so far, fewer than the entries after
+                // their particles visited so far, at most `cands.len() / 2` (asserted above).
+                unsafe {
+                    *pair_list.get_unchecked_mut(len) = j;
+                    *pair_d2.get_unchecked_mut(len) = s;
+                }
                 len += (s < r2) as usize;
             }
             if i < n_owned && kind[i] != FLUID {
                 let me = [i as u32];
-                for &j in list[..after].iter().chain(&me).chain(&list[after..]) {
-                    let s = d2(i, j as usize);
-                    self.walls.list[wall_len] = j;
-                    self.walls.w[wall_len] = s;
+                for &j in before.iter().chain(&me).chain(later) {
+                    let s = d2(&xi, j as usize);
+                    walls.list[wall_len] = j;
+                    walls.w[wall_len] = s;
                     wall_len += (s < r2) as usize;
                 }
-                self.walls.end_row(wall_len);
-                self.wall_rows.push(i as u32);
+                walls.end_row(wall_len);
+                wall_rows.push(i as u32);
             }
-            self.pairs.end_row(len);
+            pair_start.push(u32::try_from(len).expect("fewer than 2^32 pairs on a rank"));
         }
     }
 
