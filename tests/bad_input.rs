@@ -121,6 +121,22 @@ const BAD: &[(&str, &str, &str, &str, &str, &str)] = &[
         "0",
     ),
     (
+        "negative neighbour skin",
+        "cavity_ra1e5_boussinesq.toml",
+        "h_factor = 1.3",
+        "h_factor = 1.3\nneighbour_skin = -0.1",
+        "resolution.neighbour_skin",
+        "-0.1",
+    ),
+    (
+        "neighbour skin above a spacing",
+        "cavity_ra1e5_boussinesq.toml",
+        "h_factor = 1.3",
+        "h_factor = 1.3\nneighbour_skin = 1.5",
+        "resolution.neighbour_skin",
+        "1.5",
+    ),
+    (
         "zero width",
         "cavity_ra1e5_boussinesq.toml",
         "width = 1.0 ",

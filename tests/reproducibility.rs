@@ -281,3 +281,42 @@ fn the_modified_eos_cavity_is_bitwise_identical_on_one_and_three_ranks_and_turns
     println!("modified EOS: angular momentum {turn:.3e}; nu_hot {}", s["nu_hot"]);
     assert!(turn < -1e-3, "modified EOS: angular momentum {turn:e} (L x sqrt(g beta dT L) per unit mass): not clockwise");
 }
+
+/// Neighbour lists kept across steps with a skin (`resolution.neighbour_skin`) give the run a
+/// search every step gives, bitwise, on 1 to 4 ranks: the seed cavity (particles cross the
+/// strip boundaries, which they do not between builds) and the periodic channel (particles
+/// wrap across the periodic ends, which forces a build), each over enough steps that the
+/// lists are built several times, and kept at most steps.
+#[test]
+fn a_neighbour_skin_gives_the_run_of_a_search_every_step() {
+    let sets = ["resolution.nx=30", "run.steady_window=2000.0"];
+    let zero = [sets[0], sets[1], "resolution.neighbour_skin=0"];
+    let kept = [sets[0], sets[1], "resolution.neighbour_skin=0.3"];
+    let steps = 800;
+    let mut dirs = on_ranks("skin0", "cavity_ra1e5_boussinesq.toml", &zero, steps, &[1]);
+    dirs.extend(on_ranks("skin", "cavity_ra1e5_boussinesq.toml", &kept, steps, &[1, 2, 3, 4]));
+    assert_identical(&dirs, "cavity with a neighbour skin");
+    assert_eq!(summary(&dirs[0])["neighbour_rebuilds"].as_u64(), Some(steps + 1));
+    for d in &dirs[1..] {
+        let builds = summary(d)["neighbour_rebuilds"].as_u64().unwrap();
+        assert!(builds > 1 && builds < steps, "{}: {builds} builds in {steps} steps", d.display());
+    }
+    let channel = ["geometry.height=0.2", "resolution.nx=30"];
+    let mut pois = on_ranks(
+        "pois-skin0",
+        "poiseuille.toml",
+        &[channel[0], channel[1], "resolution.neighbour_skin=0"],
+        600,
+        &[1],
+    );
+    pois.extend(on_ranks(
+        "pois-skin",
+        "poiseuille.toml",
+        &[channel[0], channel[1], "resolution.neighbour_skin=0.3"],
+        600,
+        &[1, 3],
+    ));
+    assert_identical(&pois, "periodic channel with a neighbour skin");
+    let builds = summary(&pois[2])["neighbour_rebuilds"].as_u64().unwrap();
+    assert!(builds > 1 && builds < 600, "channel: {builds} builds in 600 steps");
+}
