@@ -311,7 +311,8 @@ impl Neighbours {
     #[inline(always)]
     unsafe fn rebuild_with<K: Kernel, F: Filter>(&mut self, kernel: &K, at: &Held, skin: f64) {
         self.w_self = kernel.w_and_f(0.0).0;
-        self.candidates = Candidates::default();
+        // No candidates until `gather_candidates` (their buffers are reused).
+        self.candidates.start.clear();
         if skin == 0.0 {
             self.search::<F>(at, true, kernel.support());
             self.pairs.finish(kernel);
