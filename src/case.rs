@@ -308,11 +308,18 @@ pub struct Run {
     /// Stop once steady (default true).
     #[serde(default = "yes")]
     pub stop_at_steady: bool,
-    /// Averaging window of the steady test (s); default the smaller of 0.1 L^2/a and
-    /// end_time/10.
+    /// Averaging window of the steady test (s). Default where the fluid flows and conducts
+    /// heat: a quarter of sqrt(t_c L^2/a), the geometric mean of the circulation time t_c =
+    /// L/U (U the fastest flow expected: 0.3 sqrt(g beta dT L), or the fastest wall speed) and
+    /// the diffusion time, which falls as Ra^(-1/4) (0.050, 0.028, 0.016 L^2/a at Ra = 1e4,
+    /// 1e5, 1e6, Pr = 0.71); never more than the smaller of 0.1 L^2/a and end_time/10, which
+    /// is the default elsewhere.
     pub steady_window: Option<f64>,
-    /// Largest relative change of window-averaged Nu and kinetic energy between consecutive
-    /// windows, over the last three windows, for steady state (default 5e-3).
+    /// Steady state: over the last three windows, the relative changes of window-averaged Nu
+    /// (each wall) and rms speed (the square root of the kinetic energy, where the fluid
+    /// flows) between consecutive windows, and the estimated relative error left in the last
+    /// window (the changes' geometric tail plus their scatter), are all below this (default
+    /// 5e-3).
     #[serde(default = "default_steady_tolerance")]
     pub steady_tolerance: f64,
     /// Largest relative difference of hot- and cold-wall Nu for steady state (default 0.01).

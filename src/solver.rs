@@ -25,6 +25,56 @@ pub struct WindowAverage {
     pub nu_cold: f64,
     /// Kinetic energy per unit depth (J/m^(3-d)).
     pub kinetic_energy: f64,
+    /// The estimated relative error left in this window's values against the steady ones
+    /// (`steady_error`); none for the first two windows.
+    #[serde(default)]
+    pub error_estimate: Option<SteadyError>,
+}
+
+/// Relative errors left in a window's values against the steady ones, as the steady test
+/// estimates them from the last three windows (`steady_error`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SteadyError {
+    /// Of the hot wall's Nu.
+    pub nu_hot: f64,
+    /// Of the cold wall's Nu.
+    pub nu_cold: f64,
+    /// Of the kinetic energy's square root (the rms speed); 0 where the particles never move.
+    pub kinetic_energy: f64,
+}
+
+/// Relative change from `b` to `a`.
+fn relative_change(a: f64, b: f64) -> f64 {
+    (a - b).abs() / a.abs().max(b.abs()).max(1e-300)
+}
+
+/// The relative error left in `x[2]`, the last of three consecutive window averages, against
+/// the steady value: the tail of the changes d1 = x1 - x0, d2 = x2 - x1 as a geometric series
+/// (Aitken's extrapolation, d2^2 / |d2 - d1|: d2 r/(1-r) for a ratio r = d2/d1 in (0, 1),
+/// unbounded for changes that do not shrink), plus the scatter of window averages about a
+/// steady mean that the two changes show, sqrt((d1^2 + d2^2)/4) (each change of averages with
+/// independent scatter s has mean square 2 s^2).
+pub fn steady_error(x: [f64; 3]) -> f64 {
+    let (d1, d2) = (x[1] - x[0], x[2] - x[1]);
+    let tail = if d2 == 0.0 {
+        0.0
+    } else if d2 == d1 {
+        f64::INFINITY
+    } else {
+        d2 * d2 / (d2 - d1).abs()
+    };
+    let scatter = (0.25 * (d1 * d1 + d2 * d2)).sqrt();
+    (tail + scatter) / x[2].abs().max(1e-300)
+}
+
+/// Centre-line velocity maxima sampled within the steady test's windows (by the driver), each
+/// [u_max, y_u_max, v_max, x_v_max] in m/s and m as rank 0 found them (zeros on the others).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VelocitySamples {
+    /// Of the open window.
+    pub open: Vec<[f64; 4]>,
+    /// Of the last completed window.
+    pub last: Vec<[f64; 4]>,
 }
 
 /// What a restart needs besides the particles, the same on every rank: the clock, the next
@@ -51,6 +101,9 @@ pub struct SolverState {
     pub thermal_energy_start: f64,
     /// Completed windows.
     pub windows: Vec<WindowAverage>,
+    /// The centre-line samples of the open and the last completed window.
+    #[serde(default)]
+    pub velocity_samples: VelocitySamples,
 }
 
 /// The energy budget of a run with heat: what came in through the walls against what the
@@ -94,6 +147,8 @@ pub struct Solver<D: Domain> {
     window_start: f64,
     /// Completed windows.
     pub windows: Vec<WindowAverage>,
+    /// Centre-line samples of the open and the last completed window (taken by the driver).
+    pub velocity_samples: VelocitySamples,
     /// Heat through each wall group since the start (trapezoid over the steps), this rank.
     heat_through: Vec<ExactSum>,
     /// Global thermal energy of the fluid at the start.
@@ -184,6 +239,7 @@ impl<D: Domain> Solver<D> {
             v_max: 0.0,
             window_start: 0.0,
             windows: Vec::new(),
+            velocity_samples: VelocitySamples::default(),
             heat_through: vec![ExactSum::new(heat_scale); groups],
             thermal_energy_start: 0.0,
             t_exchange: Duration::ZERO,
@@ -223,6 +279,7 @@ impl<D: Domain> Solver<D> {
         (s.time, s.step, s.dt, s.v_max) = (state.time, state.step, state.dt, state.v_max);
         s.window_start = state.window_start;
         s.windows = state.windows.clone();
+        s.velocity_samples = state.velocity_samples.clone();
         Ok(s)
     }
 
@@ -233,6 +290,11 @@ impl<D: Domain> Solver<D> {
         v.extend(self.heat_through.iter_mut());
         v.extend(self.report.wall_heat.iter_mut());
         v
+    }
+
+    /// Start of the open window (s).
+    pub fn window_start(&self) -> f64 {
+        self.window_start
     }
 
     /// The state a restart needs (collective: the sums are reduced over all ranks).
@@ -251,6 +313,7 @@ impl<D: Domain> Solver<D> {
             sums: sums.iter().map(|s| s.raw().to_string()).collect(),
             thermal_energy_start: self.thermal_energy_start,
             windows: self.windows.clone(),
+            velocity_samples: self.velocity_samples.clone(),
         }
     }
 
@@ -487,7 +550,9 @@ impl<D: Domain> Solver<D> {
             nu_hot,
             nu_cold,
             kinetic_energy: sums.last().expect("ke").value() / span,
+            error_estimate: None,
         });
+        self.estimate_error();
         self.window_heat.iter_mut().for_each(|s| s.clear());
         self.window_ke.clear();
         self.window_start = self.time;
@@ -522,23 +587,45 @@ impl<D: Domain> Solver<D> {
         (heat[hot] * scale(hot), -heat[cold] * scale(cold))
     }
 
-    /// Steady when the last two windows' Nu and kinetic energy changed by less than the
-    /// tolerance relative to their size, and hot and cold Nu agree within the balance tolerance.
+    /// The last window's `error_estimate` from the last three windows, where there are three:
+    /// Nu of each wall, and the kinetic energy as its square root (the rms speed, held to the
+    /// same relative tolerance as a velocity).
+    fn estimate_error(&mut self) {
+        let n = self.windows.len();
+        if n < 3 {
+            return;
+        }
+        let w = &self.windows[n - 3..];
+        let of = |f: fn(&WindowAverage) -> f64| steady_error([f(&w[0]), f(&w[1]), f(&w[2])]);
+        let estimate = SteadyError {
+            nu_hot: of(|w| w.nu_hot),
+            nu_cold: of(|w| w.nu_cold),
+            kinetic_energy: of(|w| w.kinetic_energy.sqrt()),
+        };
+        self.windows[n - 1].error_estimate = Some(estimate);
+    }
+
+    /// Steady when, over the last three windows, both changes of each wall's Nu and of the rms
+    /// speed (the kinetic energy's square root, where the particles move) between consecutive
+    /// windows, relative to their size, and the estimated error left in the last window
+    /// (`steady_error`) are below the steady tolerance, and hot and cold Nu agree within the
+    /// balance tolerance.
     pub fn is_steady(&self) -> bool {
         let w = &self.windows;
-        if w.len() < 3 {
-            return false;
-        }
+        let Some(error) = w.last().and_then(|l| l.error_estimate) else { return false };
         let tol = self.prm.steady_tolerance;
-        let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(b.abs()).max(1e-300);
-        let changes_small = (w.len() - 2..w.len()).all(|k| {
-            rel(w[k].nu_hot, w[k - 1].nu_hot) < tol
-                && rel(w[k].nu_cold, w[k - 1].nu_cold) < tol
-                && (!self.prm.flow || rel(w[k].kinetic_energy, w[k - 1].kinetic_energy) < tol)
-        });
+        let small = |f: fn(&WindowAverage) -> f64| {
+            (w.len() - 2..w.len()).all(|k| relative_change(f(&w[k]), f(&w[k - 1])) < tol)
+        };
+        let mut errors = vec![error.nu_hot, error.nu_cold];
+        let mut settled = small(|w| w.nu_hot) && small(|w| w.nu_cold);
+        if self.prm.flow {
+            errors.push(error.kinetic_energy);
+            settled &= small(|w| w.kinetic_energy.sqrt());
+        }
         let last = w[w.len() - 1];
-        let balanced = rel(last.nu_hot, last.nu_cold) < self.prm.balance_tolerance;
-        changes_small && balanced
+        let balanced = relative_change(last.nu_hot, last.nu_cold) < self.prm.balance_tolerance;
+        settled && errors.iter().all(|&e| e < tol) && balanced
     }
 
     /// Total thermal energy sum m U over owned fluid (J per unit depth), this rank.

@@ -335,13 +335,26 @@ impl Effects {
 
 /// The velocity scales (m/s).
 #[derive(Debug, Clone, Copy)]
-struct Scales {
+pub(super) struct Scales {
     /// sqrt(g beta dT L).
     buoyancy: f64,
     /// Fastest wall speed.
     wall_speed: f64,
     /// The larger of the two.
     velocity: f64,
+}
+
+impl Scales {
+    /// The fastest flow expected (m/s), as the default sound speed takes it: buoyant flow peaks
+    /// near 0.3 sqrt(g beta dT L), a lid drives at its own speed.
+    pub(super) fn expected_flow(&self) -> f64 {
+        (0.3 * self.buoyancy).max(self.wall_speed)
+    }
+
+    /// The larger of the buoyancy velocity and the fastest wall speed (m/s).
+    pub(super) fn velocity(&self) -> f64 {
+        self.velocity
+    }
 }
 
 impl Scales {
@@ -382,7 +395,7 @@ pub fn derive(case: &Case, text: &str, overridden: &[String]) -> Result<Params, 
         }
         None => flow::Flow::NONE,
     };
-    let run = run::derive(&case.run, &resolution, &fluid, &flow, effects, scales.velocity, &chk)?;
+    let run = run::derive(&case.run, &resolution, &fluid, &flow, effects, &scales, &chk)?;
     let parts =
         Parts { resolution, walls, delta_t, fluid, temperatures, scales, flow, run, effects };
     Ok(assemble(case, parts))

@@ -2,7 +2,7 @@
 
 use super::fluid::Fluid;
 use super::resolution::Resolution;
-use super::{flow::Flow, Effects, Validator};
+use super::{flow::Flow, Effects, Scales, Validator};
 use crate::case::{CaseError, Run as Given};
 
 /// The run of a case.
@@ -23,6 +23,32 @@ pub(super) struct Run {
     pub min_time_step: f64,
 }
 
+/// The steady test's window as a share of sqrt(t_c L^2/a), t_c the circulation time.
+pub const STEADY_WINDOW_SHARE: f64 = 0.25;
+
+/// The default steady-test window (s): a quarter of sqrt(t_c t_d), the geometric mean of the
+/// circulation time t_c = L/U (U the fastest flow expected, `Scales::expected_flow`) and the
+/// diffusion time t_d = L^2/a. In the heated cavity this is 0.25 (0.3 (Ra Pr)^(1/2))^(-1/2)
+/// L^2/a, which falls as Ra^(-1/4) like the time the boundary layers take to fill the cavity
+/// and settle it (Patterson and Imberger 1980): at Pr = 0.71, 0.050 L^2/a at Ra = 1e4, 0.028
+/// at 1e5, 0.016 at 1e6. A window of a few circulation times alone (falling as Ra^(-1/2)) holds
+/// too little of the flow to average the particles' noise out of Nu at 0.1%. Never longer than
+/// 0.1 t_d or a tenth of the run, which is the window where there is no flow or no heat.
+fn default_steady_window(
+    t_diff: f64,
+    end_time: f64,
+    flow: bool,
+    scales: &Scales,
+    length: f64,
+) -> f64 {
+    let longest = (0.1 * t_diff).min(end_time / 10.0);
+    let u = scales.expected_flow();
+    if !flow || u <= 0.0 || !t_diff.is_finite() {
+        return longest;
+    }
+    (STEADY_WINDOW_SHARE * (length / u * t_diff).sqrt()).min(longest)
+}
+
 /// The run of section `run`: the times default to the diffusion time L^2/a, or without heat
 /// to the advection time L/U.
 pub(super) fn derive(
@@ -31,9 +57,10 @@ pub(super) fn derive(
     fluid: &Fluid,
     flow: &Flow,
     effects: Effects,
-    velocity_scale: f64,
+    scales: &Scales,
     chk: &Validator,
 ) -> Result<Run, CaseError> {
+    let velocity_scale = scales.velocity();
     let (alpha, length) = (fluid.alpha, fluid.length);
     let t_diff = if alpha > 0.0 { length * length / alpha } else { f64::INFINITY };
     let end_time = match run.end_time {
@@ -54,7 +81,7 @@ pub(super) fn derive(
     };
     let steady_window = match run.steady_window {
         Some(t) => chk.positive("run.steady_window", t)?,
-        None => (0.1 * t_diff).min(end_time / 10.0),
+        None => default_steady_window(t_diff, end_time, effects.flow, scales, length),
     };
     let steady_tolerance = chk.positive("run.steady_tolerance", run.steady_tolerance)?;
     let balance_tolerance = chk.positive("run.balance_tolerance", run.balance_tolerance)?;
