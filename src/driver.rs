@@ -21,6 +21,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// Centre-line samples in each steady-test window: at each fifth of it, the fifth as it closes.
+const SAMPLES_PER_WINDOW: usize = 5;
+
 /// Options of `thermosph run`.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -189,10 +192,12 @@ impl<'a> Run<'a> {
     /// stop after it (`stop`).
     fn step(&mut self) -> Result<Option<&'static str>> {
         let request = stop::Request::observe(self.rank0(), &self.opts.out);
+        let windows_before = self.solver.windows.len();
         let agreed = match self.solver.advance_with_stop(request.code()) {
             Ok(agreed) => agreed,
             Err(e) => return Err(self.failed(e)),
         };
+        self.sample_velocities(windows_before);
         if self.solver.time >= self.next_output {
             self.next_output += self.prm.output_interval;
             self.snapshot()?;
@@ -303,6 +308,51 @@ impl<'a> Run<'a> {
         Ok(summary)
     }
 
+    /// Where the particles move, sample the centre-line maxima (collective) at each
+    /// `SAMPLES_PER_WINDOW`th of the steady test's window, the last as the window closes (after a
+    /// step that closed one when there were `windows_before`); a closed window's samples become
+    /// the last window's. Sampling only reads the particles: the steps are the same.
+    fn sample_velocities(&mut self, windows_before: usize) {
+        let s = &self.solver;
+        if s.p.vel.is_none() {
+            return;
+        }
+        let closed = s.windows.len() > windows_before;
+        let taken = s.velocity_samples.open.len();
+        let next = (taken + 1) as f64 * self.prm.steady_window / SAMPLES_PER_WINDOW as f64;
+        if !closed && (taken + 1 >= SAMPLES_PER_WINDOW || s.time - s.window_start() < next) {
+            return;
+        }
+        let (m, _) = self.centre_line_results();
+        let samples = &mut self.solver.velocity_samples;
+        samples.open.push([m.u_max, m.y_u_max, m.v_max, m.x_v_max]);
+        if closed {
+            samples.last = std::mem::take(&mut samples.open);
+        }
+    }
+
+    /// The centre-line maxima the summary reports, with the standard deviation of u_max and
+    /// v_max and the number of samples: the mean over the last completed window's samples, or
+    /// the final state's `maxima` (no scatter, 0 samples) before a window has closed.
+    fn reported_maxima(
+        &self,
+        maxima: CentreLineMaxima,
+    ) -> (CentreLineMaxima, Option<[f64; 2]>, usize) {
+        let samples = &self.solver.velocity_samples.last;
+        if samples.is_empty() {
+            return (maxima, None, 0);
+        }
+        let n = samples.len() as f64;
+        let mean = |k: usize| samples.iter().map(|s| s[k]).sum::<f64>() / n;
+        let sd = |k: usize| {
+            let m = mean(k);
+            (samples.iter().map(|s| (s[k] - m).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt()
+        };
+        let m =
+            CentreLineMaxima { u_max: mean(0), y_u_max: mean(1), v_max: mean(2), x_v_max: mean(3) };
+        (m, Some([sd(0), sd(2)]), samples.len())
+    }
+
     /// Centre-line maxima from the fluid particles near the centre lines (those the
     /// interpolation uses), gathered in global-id order on rank 0; none where the particles
     /// never move.
@@ -347,7 +397,8 @@ impl<'a> Run<'a> {
     /// the memory and the energy budget are reduced over the ranks).
     fn summary(&self, looped: Looped) -> Result<Summary> {
         let (prm, solver) = (self.prm, &self.solver);
-        let (maxima, lid_driven) = self.centre_line_results();
+        let (final_maxima, lid_driven) = self.centre_line_results();
+        let (maxima, scatter, velocity_samples) = self.reported_maxima(final_maxima);
         let last = solver.windows.last().copied().unwrap_or_default();
         let halo_words = solver.domain.sum_count(solver.domain.halo_words());
         let steps = (solver.step - looped.first_step) as f64;
@@ -369,6 +420,10 @@ impl<'a> Run<'a> {
             y_u_max: maxima.y_u_max / prm.length,
             v_max: maxima.v_max * unit_v,
             x_v_max: maxima.x_v_max / prm.length,
+            u_max_scatter: scatter.map(|s| s[0] * unit_v),
+            v_max_scatter: scatter.map(|s| s[1] * unit_v),
+            velocity_samples,
+            steady_error_estimate: last.error_estimate,
             velocity_unit: 1.0 / unit_v,
             particle_updates_per_second: self.fluid as f64 * steps / looped.loop_seconds.max(1e-9),
             loop_seconds: looped.loop_seconds,

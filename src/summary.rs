@@ -35,14 +35,26 @@ pub struct Summary {
     pub nu_hot: f64,
     /// Nu of the cold wall.
     pub nu_cold: f64,
-    /// Maximum u on x = 1/2 (a/L with heat; in units of the velocity scale without).
+    /// Maximum u on x = 1/2 (a/L with heat; in units of the velocity scale without): the mean
+    /// over the samples of the last steady-test window (`velocity_samples`), or the final
+    /// state's before a window has closed.
     pub u_max: f64,
-    /// Its height (L).
+    /// Its height (L), averaged as u_max.
     pub y_u_max: f64,
     /// Maximum v on y = 1/2 (as u_max).
     pub v_max: f64,
-    /// Its position (L).
+    /// Its position (L), averaged as u_max.
     pub x_v_max: f64,
+    /// Standard deviation of u_max over the samples (as u_max); null for the final state's.
+    pub u_max_scatter: Option<f64>,
+    /// Standard deviation of v_max over the samples; null for the final state's.
+    pub v_max_scatter: Option<f64>,
+    /// Samples behind u_max and v_max, taken at each fifth of the last steady-test window (0:
+    /// the final state alone).
+    pub velocity_samples: usize,
+    /// The estimated relative error left in the last window's Nu and rms speed against their
+    /// steady values (`solver::steady_error`); null before three windows have closed.
+    pub steady_error_estimate: Option<crate::solver::SteadyError>,
     /// The unit of u_max and v_max in m/s (a/L with heat, the velocity scale without).
     pub velocity_unit: f64,
     /// Fluid particles x steps of this invocation / wall seconds of its time loop.
@@ -90,7 +102,7 @@ pub struct Summary {
     /// With heat: heat through the walls against the fluid's energy gain since step 0 (carried
     /// across restarts).
     pub energy_budget: Option<crate::solver::EnergyBudget>,
-    /// Window averages of Nu and kinetic energy.
+    /// Window averages of Nu and kinetic energy, from the third on with their error estimates.
     pub history: Vec<crate::solver::WindowAverage>,
     /// The restart file this run continued from, if any.
     pub restarted_from: Option<PathBuf>,

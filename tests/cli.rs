@@ -512,6 +512,8 @@ fn summary_centre_lines_are_those_of_all_fluid_particles() {
     assert_eq!(k.support(), prm.support);
     let want = centre_line_maxima(&k, &pos, &vel, prm.width, prm.height, 400);
     let s = summary(&dir);
+    // 200 steps close no steady-test window (10 L/U): the maxima are the final state's.
+    assert_eq!(s["velocity_samples"], 0, "a window closed: the maxima are its samples' mean");
     let unit = s["velocity_unit"].as_f64().unwrap();
     assert_eq!(s["u_max"].as_f64().unwrap(), want.u_max / unit);
     assert_eq!(s["v_max"].as_f64().unwrap(), want.v_max / unit);

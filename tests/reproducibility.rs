@@ -67,6 +67,10 @@ fn assert_identical(dirs: &[PathBuf], what: &str) {
             "y_u_max",
             "v_max",
             "x_v_max",
+            "u_max_scatter",
+            "v_max_scatter",
+            "velocity_samples",
+            "steady_error_estimate",
             "history",
             "energy_budget",
         ] {
