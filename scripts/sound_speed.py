@@ -7,7 +7,8 @@ doubling of c0.
     python3 scripts/sound_speed.py [--ra 1e5 1e6] [--nx 50] [--factors 0.5 1 2]
                                    [--out docs/sound_speed] [--runs out/sound_speed] [--bin PATH]
 
-Writes OUT/sound_speed.{csv,md,json}; runs are reused where their summary.json exists.
+Writes OUT/sound_speed_raA_raB.{csv,md,json} (the Rayleigh numbers run); runs are reused where
+their summary.json exists.
 """
 import argparse, pathlib, re, subprocess
 
@@ -56,7 +57,8 @@ def main():
                     row[f"{q}_change_%"] = round(100 * (row[q] / prev[q] - 1), 3)
             series.append(row)
             rows.append(row)
-    write_table(rows, a.out, "sound_speed", binary=a.bin)
+    stem = "sound_speed_" + "_".join(f"ra{ra:.0e}".replace("+0", "") for ra in a.ra)
+    write_table(rows, a.out, stem, binary=a.bin)
 
 
 if __name__ == "__main__":

@@ -349,8 +349,15 @@ impl<'a> Run<'a> {
             return;
         }
         let (m, _) = self.centre_line_results();
+        // Rank 0's sample on every rank, so that the state each rank writes into a snapshot is
+        // the same (a maximum with -inf from the others).
+        let mut sample = [m.u_max, m.y_u_max, m.v_max, m.x_v_max];
+        if !self.rank0() {
+            sample = [f64::NEG_INFINITY; 4];
+        }
+        self.solver.domain.max_all(&mut sample);
         let samples = &mut self.solver.velocity_samples;
-        samples.open.push([m.u_max, m.y_u_max, m.v_max, m.x_v_max]);
+        samples.open.push(sample);
         if closed {
             samples.last = std::mem::take(&mut samples.open);
         }

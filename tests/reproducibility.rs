@@ -324,3 +324,31 @@ fn a_neighbour_skin_gives_the_run_of_a_search_every_step() {
     let builds = summary(&pois[2])["neighbour_rebuilds"].as_u64().unwrap();
     assert!(builds > 1 && builds < 600, "channel: {builds} builds in 600 steps");
 }
+
+/// A run through many steady-test windows, each sampling the centre-line maxima five times,
+/// with snapshots between: the same on 1 and 2 ranks, and every snapshot complete. The
+/// samples are rank 0's on every rank, so the state each rank writes into a snapshot agrees;
+/// before they were, a 2-rank run hung in its first snapshot after the samples diverged.
+#[test]
+fn sampled_windows_and_their_snapshots_are_the_same_on_one_and_two_ranks() {
+    let dirs = on_ranks(
+        "sampled",
+        "cavity_ra1e3_boussinesq.toml",
+        &["resolution.nx=12", "run.stop_at_steady=false"],
+        100_000,
+        &[1, 2],
+    );
+    assert_identical(&dirs, "Ra 1e3, 12 x 12, to its end time");
+    let s = summary(&dirs[1]);
+    assert_eq!(s["velocity_samples"], 5, "the last window's samples");
+    assert!(s["history"].as_array().unwrap().len() > 10, "many windows");
+    for d in &dirs {
+        let partial = std::fs::read_dir(d)
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".partial"))
+            .count();
+        assert_eq!(partial, 0, "{}: unfinished snapshots", d.display());
+        // The initial state, one every end_time/20, and the final one.
+        assert_eq!(h5_files(d, "snap_").len(), 22, "{}: every snapshot", d.display());
+    }
+}
