@@ -88,6 +88,13 @@ pub struct Held<'a> {
     pub origin: Vector,
 }
 
+impl<'a> Held<'a> {
+    /// What a search reads of the particles `p`, on the global grid of `origin`.
+    pub fn of(p: &'a crate::particles::Particles, origin: Vector) -> Self {
+        Self { pos: &p.pos, gid: &p.gid, kind: &p.kind, n_owned: p.n_owned, origin }
+    }
+}
+
 /// Rows of pair entries in compressed-row form, with the kernel value W(r_ij) and
 /// F_ij = (dW/dr)/r_ij (grad_i W_ij = F_ij r_ij) of every pair, computed once per step since
 /// positions are fixed between drifts, in one vectorised pass. `list` and `w` are longer than

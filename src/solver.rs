@@ -437,14 +437,7 @@ impl<D: Domain> Solver<D> {
         self.domain.exchange(&mut self.p, &self.halo_fields)?;
         self.t_exchange += t.elapsed();
         let t = Instant::now();
-        let p = &self.p;
-        let at = Held {
-            pos: &p.pos,
-            gid: &p.gid,
-            kind: &p.kind,
-            n_owned: p.n_owned,
-            origin: self.prm.origin(),
-        };
+        let at = Held::of(&self.p, self.prm.origin());
         let nb = &mut self.nb;
         crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.rebuild_with_skin(&k, &at, skin));
         self.skin.width = skin;
@@ -473,14 +466,7 @@ impl<D: Domain> Solver<D> {
         self.domain.refresh_halo(&mut self.p, &fields);
         self.t_exchange += t.elapsed();
         let t = Instant::now();
-        let p = &self.p;
-        let at = Held {
-            pos: &p.pos,
-            gid: &p.gid,
-            kind: &p.kind,
-            n_owned: p.n_owned,
-            origin: self.prm.origin(),
-        };
+        let at = Held::of(&self.p, self.prm.origin());
         let nb = &mut self.nb;
         crate::with_kernel!(self.prm.kernel, self.prm.h, k => nb.refine(&k, &at));
         self.t_neighbours += t.elapsed();
