@@ -118,17 +118,19 @@ pub struct Resolution {
     /// Wall particle layers, at least the kernel support over the spacing; default that
     /// support over the spacing, rounded up.
     pub wall_layers: Option<usize>,
-    /// Neighbour-list skin over the spacing, in [0, 1] (default 0.3): the lists hold the
+    /// Neighbour-list skin over the spacing, in [0, 1] (default 0): the lists hold the
     /// candidates within the kernel support plus this skin and are rebuilt (with the halo and
     /// the migration of particles between ranks) only when a particle has moved half the skin
     /// since the last build; between builds each step keeps the candidates inside the support,
-    /// so the results are bitwise those of a search every step. 0 searches every step.
+    /// so the results are bitwise those of a search every step. 0 searches every step, which is
+    /// the faster in a developed flow: at 0.3 the lists are rebuilt every six steps or so and
+    /// each step between re-sorts the lists of the particles that changed cell (docs/performance.md).
     #[serde(default = "default_neighbour_skin")]
     pub neighbour_skin: f64,
 }
 
 fn default_neighbour_skin() -> f64 {
-    0.3
+    0.0
 }
 
 fn default_h_factor() -> f64 {
