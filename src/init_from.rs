@@ -19,6 +19,7 @@ use crate::kernel::{Kernel, KernelKind};
 use crate::math::{Vector, DIM};
 use crate::params::Params;
 use crate::particles::{Particles, FLUID};
+use crate::restart::attr_text;
 use anyhow::{ensure, Context, Result};
 use std::path::{Path, PathBuf};
 
@@ -59,17 +60,6 @@ pub fn read(path: &Path, prm: &Params, ranks: &Ranks) -> Result<Source> {
     let s = source?;
     ensure!(failed[0] == 0, "{}: {} other rank(s) could not read it", path.display(), failed[0]);
     Ok(s)
-}
-
-/// Text attribute `name` of the snapshot `f` at `path`.
-fn attr_text(f: &hdf5::File, path: &Path, name: &str) -> Result<String> {
-    let a = f.attr(name).map_err(|_| {
-        anyhow::anyhow!("{}: not a thermosph snapshot: no `{name}` attribute", path.display())
-    })?;
-    let v: hdf5::types::VarLenUnicode = a
-        .read_scalar()
-        .with_context(|| format!("{}: reading attribute `{name}`", path.display()))?;
-    Ok(v.as_str().to_string())
 }
 
 /// The parameters of the case that wrote the snapshot `f` at `path`, checked against `prm`:

@@ -339,10 +339,7 @@ impl Neighbours {
     #[inline(always)]
     unsafe fn search<F: Filter>(&mut self, at: &Held, walls: bool, radius: f64) {
         let Held { pos, gid, kind, n_owned, origin } = *at;
-        self.pairs.clear();
-        self.walls.clear();
-        self.wall_rows.clear();
-        self.sorted.clear();
+        self.clear_lists();
         if pos.is_empty() {
             return;
         }
@@ -477,10 +474,7 @@ impl Neighbours {
     fn refine_with<K: Kernel>(&mut self, kernel: &K, at: &Held) {
         let Held { pos, gid, n_owned, origin, .. } = *at;
         assert_eq!(pos.len() + 1, self.candidates.start.len(), "the particles of the build");
-        self.pairs.clear();
-        self.walls.clear();
-        self.wall_rows.clear();
-        self.sorted.clear();
+        self.clear_lists();
         if pos.is_empty() {
             return;
         }
@@ -639,6 +633,15 @@ impl Neighbours {
             last[0] = (ci[0] + 1).min(hi[0]);
             self.cell_start[grid.linear(&first)]..self.cell_start[grid.linear(&last) + 1]
         })
+    }
+
+    /// Empty the pair and wall lists and the global order, for a search or a refinement to
+    /// fill anew.
+    fn clear_lists(&mut self) {
+        self.pairs.clear();
+        self.walls.clear();
+        self.wall_rows.clear();
+        self.sorted.clear();
     }
 
     /// Sort the particles by cell of the grid of edge `radius` fixed by `origin` (a counting

@@ -170,11 +170,15 @@ fn read_strip(
 
 /// The error of a file without the attribute `name`.
 fn no_attribute(path: &Path, name: &str) -> anyhow::Error {
-    anyhow::anyhow!("{}: not a thermosph restart file: no `{name}` attribute", path.display())
+    anyhow::anyhow!(
+        "{}: not a thermosph snapshot or checkpoint: no `{name}` attribute",
+        path.display()
+    )
 }
 
-/// Text attribute `name` of the file `f` at `path`.
-fn attr_text(f: &hdf5::File, path: &Path, name: &str) -> Result<String> {
+/// Text attribute `name` of the snapshot or checkpoint `f` at `path` (restarts and
+/// `init_from` read them).
+pub(crate) fn attr_text(f: &hdf5::File, path: &Path, name: &str) -> Result<String> {
     let a = f.attr(name).map_err(|_| no_attribute(path, name))?;
     let v: hdf5::types::VarLenUnicode = a
         .read_scalar()
