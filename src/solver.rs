@@ -759,6 +759,25 @@ mod tests {
     use crate::setup::initial_particles;
     use std::cell::Cell;
 
+    /// The steady test's error estimate: the exact tail of a geometric approach (Aitken) plus
+    /// the scatter term; zero for windows that agree; unbounded for a drift that does not slow.
+    #[test]
+    fn the_error_estimate_is_the_tail_of_a_geometric_approach_plus_the_scatter() {
+        let (steady, a, r) = (4.5, 0.08, 0.5);
+        let x = [0, 1, 2].map(|k| steady + a * f64::powi(r, k));
+        let (d1, d2) = (x[1] - x[0], x[2] - x[1]);
+        let scatter = (0.25 * (d1 * d1 + d2 * d2)).sqrt();
+        let tail = (x[2] - steady).abs();
+        let want = (tail + scatter) / x[2];
+        assert!(
+            (steady_error(x) - want).abs() < 1e-12 * want,
+            "{} against {want}",
+            steady_error(x)
+        );
+        assert_eq!(steady_error([steady; 3]), 0.0);
+        assert_eq!(steady_error([1.0, 1.5, 2.0]), f64::INFINITY);
+    }
+
     /// Calls of each collective kind.
     #[derive(Debug, Default, Clone, Copy, PartialEq)]
     struct Calls {
